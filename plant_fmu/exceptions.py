@@ -1,0 +1,62 @@
+"""Exceptions raised by swreg.
+
+Every error that swreg raises on purpose derives from :class:`SwregError` and
+from the standard exception a Python user would expect (``ValueError`` for bad
+values, ``TypeError`` for values of the wrong kind), so ``except ValueError``
+keeps working in code that does not know swreg.
+"""
+
+__all__ = [
+    "SwregError",
+    "SpecError",
+    "SpecTypeError",
+    "DesignError",
+    "NotSolvableError",
+    "SolverError",
+    "FMUError",
+    "SimulationError",
+]
+
+
+class SwregError(Exception):
+    """Base class of all errors raised by swreg."""
+
+
+class SpecError(SwregError, ValueError):
+    """A switching-system spec (or one of its matrices) is invalid."""
+
+
+class SpecTypeError(SwregError, TypeError):
+    """A field of a spec has the wrong kind (a string where a matrix belongs, ...)."""
+
+
+class DesignError(SwregError, ValueError):
+    """A design file or regulator object is invalid or does not fit its spec."""
+
+
+class NotSolvableError(SwregError, ValueError):
+    """The regulator problem has no solution; ``report`` says which condition failed.
+
+    Parameters
+    ----------
+    message : str
+        What failed, in words.
+    report : SolvabilityReport, optional
+        The full report behind the verdict.
+    """
+
+    def __init__(self, message, report=None):
+        super().__init__(message)
+        self.report = report
+
+
+class SolverError(SwregError, ValueError):
+    """A convex solver did not return a result that passed the independent check."""
+
+
+class FMUError(SwregError, ValueError):
+    """Building, loading or stepping an FMU failed."""
+
+
+class SimulationError(SwregError, ValueError):
+    """A simulation or co-simulation could not be run with the given inputs."""

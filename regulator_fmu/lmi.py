@@ -1,0 +1,252 @@
+"""LMIs for common-Lyapunov state feedback and output injection (cvxpy + Clarabel).
+
+State feedback (Lemma 2): find ``W = W^T >= I`` and ``Y_i`` with
+
+    [[alpha^2 W, (A_i W + B_i Y_i)^T], [A_i W + B_i Y_i, W]] >= eps I
+
+for every mode; ``F_i = Y_i W^{-1}`` gives
+``(A_i + B_i F_i)^T W^{-1} (A_i + B_i F_i) <= alpha^2 W^{-1}``.
+
+Output injection (Appendix A) is the dual problem: ``A_i + G_i E_i`` is
+quadratically stable with Lyapunov matrix ``S`` exactly when
+``A_i^T + E_i^T G_i^T`` is with ``S^{-1}``; solving the state-feedback LMI on
+the transposed data gives ``S = W`` and ``Z_i = S G_i = Y_i^T``: the
+dual of the direct form ``[[alpha^2 S, (S A_i + Z_i E_i)^T],
+[S A_i + Z_i E_i, S]] >= eps I`` with ``G_i = S^{-1} Z_i``, so one piece of code serves both.
+
+Every result is re-checked by :func:`certificates.lyapunov_rate`; a solver
+answer that does not pass the check is never returned.
+"""
+
+import warnings
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from plant_fmu.exceptions import SolverError
+
+from .certificates import lyapunov_rate
+
+__all__ = ["LMIOptions", "GainResult", "state_feedback_gains", "output_injection_gains", "DecayRateWarning"]
+
+
+class DecayRateWarning(UserWarning):
+    """The requested decay rate is not reachable; a slower one was used."""
+
+
+@dataclass(frozen=True)
+class LMIOptions:
+    """Options of the gain LMIs.
+
+    Attributes
+    ----------
+    alpha : float
+        Requested decay rate per sample (``0 < alpha < 1``).
+    eps : float
+        Margin of the strict inequalities (``... >= eps I``), with ``W >= I``.
+    gain_objective : {"min_gain", "feasible"}
+        ``"min_gain"`` minimises a bound on the gains (``||Y_i||_2``) plus a
+        small multiple of ``trace(W)/n``; ``"feasible"`` returns any solution.
+    fallback : bool
+        When ``alpha`` is not reachable, bisect for the best reachable rate and
+        use a slightly slower one (with a :class:`DecayRateWarning`).
+    """
+
+    alpha: float = 0.9
+    eps: float = 1e-7
+    gain_objective: str = "min_gain"
+    fallback: bool = True
+
+    def __post_init__(self):
+        if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 1.0):
+            raise ValueError(f"decay rate alpha must lie in (0, 1); got {self.alpha!r}")
+        if self.gain_objective not in ("min_gain", "feasible"):
+            raise ValueError(f"gain_objective must be 'min_gain' or 'feasible'; got {self.gain_objective!r}")
+        if not self.eps > 0:
+            raise ValueError(f"eps must be positive; got {self.eps!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class GainResult:
+    """Gains with their certificate.
+
+    Attributes
+    ----------
+    gains : tuple of ndarray
+        ``F_i`` (state feedback) or ``G_i`` (output injection), one per mode.
+    lyapunov : ndarray
+        ``P`` with ``M_i^T P M_i <= rate^2 P`` for the closed matrices ``M_i``.
+    alpha_requested, alpha_used : float
+        The requested rate and the one the LMI was solved for.
+    rate : float
+        The rate certified independently by eigenvalues (``<= alpha_used`` up
+        to solver accuracy).
+    status : str
+        The solver status of the accepted solve.
+    note : str
+        Empty, or what fell back and why.
+    """
+
+    gains: tuple
+    lyapunov: np.ndarray
+    alpha_requested: float
+    alpha_used: float
+    rate: float
+    status: str
+    note: str = ""
+
+
+class _FeedbackLMI:
+    """The Lemma 2 problem for given (A_i, B_i), with alpha as a parameter."""
+
+    def __init__(self, As, Bs, options):
+        self.As = [np.asarray(A, float) for A in As]
+        self.Bs = [np.asarray(B, float) for B in Bs]
+        n = self.As[0].shape[0]
+        self.n = n
+        self.opts = options
+        self.alpha2 = cp.Parameter(nonneg=True)
+        self.W = cp.Variable((n, n), symmetric=True)
+        self.Ys = [cp.Variable((B.shape[1], n)) if B.shape[1] else None for B in self.Bs]
+        eps = options.eps
+        stability = [self.W >> np.eye(n)]
+        size = []
+        self.t = cp.Variable(nonneg=True)
+        for A, B, Y in zip(self.As, self.Bs, self.Ys):
+            AW = A @ self.W + (B @ Y if Y is not None else 0)
+            # symmetric by construction: the off-diagonal blocks are each other's transposes
+            block = cp.bmat([[self.alpha2 * self.W, AW.T], [AW, self.W]])
+            stability.append(0.5 * (block + block.T) >> eps * np.eye(2 * n))
+            if Y is not None:
+                k = Y.shape[0]
+                g = cp.bmat([[self.t * np.eye(n), Y.T], [Y, np.eye(k)]])
+                size.append(0.5 * (g + g.T) >> 0)
+        self.feas = cp.Problem(cp.Minimize(0), stability)
+        if options.gain_objective == "min_gain":
+            self.problem = cp.Problem(cp.Minimize(self.t + 1e-3 * cp.trace(self.W) / n), stability + size)
+        else:
+            self.problem = self.feas
+
+    def _gains(self):
+        W = self.W.value
+        Winv = np.linalg.inv(0.5 * (W + W.T))
+        Fs = []
+        for B, Y in zip(self.Bs, self.Ys):
+            Fs.append(Y.value @ Winv if Y is not None else np.zeros((B.shape[1], self.n)))
+        return Fs, Winv
+
+    def solve(self, alpha, feasibility_only=False):
+        """Return ``(gains, P, rate, status)`` or ``None`` when infeasible or uncertified."""
+        self.alpha2.value = float(alpha) ** 2
+        prob = self.feas if feasibility_only else self.problem
+        for attempt in range(2):
+            try:
+                if attempt == 0:
+                    prob.solve(solver=cp.CLARABEL)
+                else:  # a retry with more iterations and tighter tolerances
+                    prob.solve(solver=cp.CLARABEL, max_iter=500, tol_gap_abs=1e-10, tol_gap_rel=1e-10,
+                               tol_feas=1e-10)
+            except cp.error.SolverError:
+                continue
+            status = prob.status
+            if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
+                return None
+            if self.W.value is None:
+                continue
+            Fs, P = self._gains()
+            closed = [A + B @ F for A, B, F in zip(self.As, self.Bs, Fs)]
+            rate = lyapunov_rate(P, closed)
+            # accept only what the eigenvalue check confirms (small slack for solver accuracy)
+            if rate < 1.0 and rate <= alpha * (1.0 + 1e-4) + 1e-6:
+                return Fs, P, rate, status
+        return None
+
+
+def _best_alpha(lmi, lo, hi=1.0 - 1e-6, tol=2e-3):
+    """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
+    if lmi.solve(hi, feasibility_only=True) is None:
+        return None
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if lmi.solve(mid, feasibility_only=True) is None:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def _solve_with_fallback(lmi, options, what):
+    alpha = options.alpha
+    res = lmi.solve(alpha)
+    note = ""
+    alpha_used = alpha
+    if res is None:
+        if not options.fallback:
+            raise SolverError(f"{what}: the LMI for decay rate {alpha:g} is infeasible or was not certified")
+        best = _best_alpha(lmi, alpha)
+        if best is None:
+            raise SolverError(
+                f"{what}: no common quadratic Lyapunov function exists for any decay rate below 1 "
+                "(the LMI is infeasible at rate 0.999999)"
+            )
+        alpha_used = min(best + 0.1 * (1.0 - best), 1.0 - 1e-6)
+        res = lmi.solve(alpha_used)
+        if res is None:
+            res = lmi.solve(min(best + 0.5 * (1 - best), 1.0 - 1e-6))
+            alpha_used = min(best + 0.5 * (1 - best), 1.0 - 1e-6)
+        if res is None:
+            raise SolverError(f"{what}: the LMI could not be solved to a certified result near rate {best:.4f}")
+        note = (f"{what}: decay rate {alpha:g} is not reachable; the best reachable is about {best:.4f}, "
+                f"using {alpha_used:.4f}")
+        warnings.warn(note, DecayRateWarning, stacklevel=3)
+    Fs, P, rate, status = res
+    return GainResult(gains=tuple(Fs), lyapunov=P, alpha_requested=alpha, alpha_used=alpha_used,
+                      rate=rate, status=status, note=note)
+
+
+def state_feedback_gains(As, Bs, options=None, what="state feedback"):
+    """Mode-dependent state feedbacks ``F_i`` with a common Lyapunov matrix.
+
+    Parameters
+    ----------
+    As, Bs : sequences of ndarray
+        ``A_i`` (n x n) and ``B_i`` (n x m_i) per mode.
+    options : LMIOptions, optional
+
+    Returns
+    -------
+    GainResult
+        ``gains[i]`` is ``F_i``; ``lyapunov`` is ``P = W^{-1}`` with
+        ``(A_i + B_i F_i)^T P (A_i + B_i F_i) <= rate^2 P``.
+
+    Raises
+    ------
+    SolverError
+        When no certified solution exists for any rate below one.
+    """
+    options = LMIOptions() if options is None else options
+    return _solve_with_fallback(_FeedbackLMI(As, Bs, options), options, what)
+
+
+def output_injection_gains(As, Es, options=None, what="output injection"):
+    """Mode-dependent output injections ``G_i`` with a common Lyapunov matrix.
+
+    Solved as the dual state-feedback LMI on ``(A_i^T, E_i^T)``:
+    ``G_i = F_i^T`` and ``S = W`` make
+    ``(A_i + G_i E_i)^T S (A_i + G_i E_i) <= rate^2 S``.
+
+    Returns
+    -------
+    GainResult
+        ``gains[i]`` is ``G_i``; ``lyapunov`` is ``S``.
+    """
+    options = LMIOptions() if options is None else options
+    dual = _FeedbackLMI([A.T for A in As], [E.T for E in Es], options)
+    res = _solve_with_fallback(dual, options, what)
+    Gs = tuple(F.T for F in res.gains)
+    S = np.linalg.inv(res.lyapunov)
+    S = 0.5 * (S + S.T)
+    rate = lyapunov_rate(S, [A + G @ E for A, G, E in zip(As, Gs, Es)])
+    return GainResult(gains=Gs, lyapunov=S, alpha_requested=res.alpha_requested, alpha_used=res.alpha_used,
+                      rate=rate, status=res.status, note=res.note)
