@@ -1,0 +1,113 @@
+"""Synthesis of the observer-based switching regulator (the paper's (21)-(22)).
+
+``N_i = A_e,i + B_e,i F_e,i + G_e,i E_e,i``, ``M_i = -G_e,i``,
+``L_i = F_e,i``, ``K_i = 0``, with ``F_e,i = [F_x,i, Γ_i - F_x,i Π]``
+(Lemma 1: friends of ``V = Im [Π; I]``), ``F_x,i`` from the state-feedback
+LMI and ``G_e,i`` from the output-injection LMI.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant_fmu.exceptions import NotSolvableError, SpecError
+
+from .design import Design
+from .lmi import LMIOptions
+from .solvability import check_solvability
+
+__all__ = ["SynthesisOptions", "synthesize", "DEFAULT_ALPHA"]
+
+DEFAULT_ALPHA = 0.9
+
+
+@dataclass(frozen=True)
+class SynthesisOptions:
+    """Options of :func:`synthesize`.
+
+    Attributes
+    ----------
+    feedback_alpha, observer_alpha : float
+        Decay rates per sample requested from the state feedback and the
+        output injection (default 0.9 each: errors visible through the first
+        switch of the example at 3 s, small by 7 s).
+    gain_objective : {"min_gain", "feasible"}
+        ``"min_gain"`` keeps the gains small (see :class:`LMIOptions`).
+    eps : float
+        LMI margin.
+    fallback : bool
+        Fall back to the best reachable rate when the requested one cannot be
+        reached (reported in ``Design.notes``).
+    """
+
+    feedback_alpha: float = DEFAULT_ALPHA
+    observer_alpha: float = DEFAULT_ALPHA
+    gain_objective: str = "min_gain"
+    eps: float = 1e-7
+    fallback: bool = True
+
+    def lmi(self, which):
+        alpha = self.feedback_alpha if which == "feedback" else self.observer_alpha
+        try:
+            return LMIOptions(alpha=alpha, eps=self.eps, gain_objective=self.gain_objective, fallback=self.fallback)
+        except ValueError as exc:
+            raise SpecError(f"{which} option: {exc}") from None
+
+
+def synthesize(spec, options=None, report=None):
+    """Synthesize a switching regulator for ``spec``.
+
+    Parameters
+    ----------
+    spec : SwitchingSystem
+    options : SynthesisOptions, optional
+    report : SolvabilityReport, optional
+        A report already computed with the same options (saves the LMIs).
+
+    Returns
+    -------
+    Design
+        With ``F_e``, ``G_e``, ``F_x``, ``Gamma``, ``Pi``, certificates, the
+        spec and the report attached.
+
+    Raises
+    ------
+    NotSolvableError
+        When a required condition fails; ``exc.report`` has the details.
+    """
+    options = SynthesisOptions() if options is None else options
+    if report is None:
+        report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"))
+    if not report.solvable:
+        failed = report.failed
+        raise NotSolvableError(
+            "the regulator problem is not solvable: "
+            + "; ".join(f"{c.title} fails ({c.detail})" for c in failed),
+            report,
+        )
+    eqs = report.regulator_equations
+    Pi = eqs.Pi
+    Ae, Be, Ee = spec.extended()
+    F_x = report.feedback.gains
+    G_e = report.observer.gains
+    F_e, N, M, L, K = [], [], [], [], []
+    for i in range(spec.n_modes):
+        Fe = np.hstack([F_x[i], eqs.Gammas[i] - F_x[i] @ Pi])
+        F_e.append(Fe)
+        N.append(Ae[i] + Be[i] @ Fe + G_e[i] @ Ee[i])
+        M.append(-G_e[i])
+        L.append(Fe.copy())
+        K.append(np.zeros((spec.m, spec.p)))
+    certificates = {
+        "P_feedback": report.feedback.lyapunov.tolist(),
+        "rate_feedback": report.feedback.rate,
+        "alpha_feedback": report.feedback.alpha_used,
+        "S_observer": report.observer.lyapunov.tolist(),
+        "rate_observer": report.observer.rate,
+        "alpha_observer": report.observer.alpha_used,
+    }
+    notes = tuple(x for x in (report.feedback.note, report.observer.note) if x)
+    notes += tuple(f"{c.title}: {c.detail}" for c in report.conditions if not c.required and not c.holds)
+    return Design(N=tuple(N), M=tuple(M), L=tuple(L), K=tuple(K), sampling_time=spec.sampling_time,
+                  F_e=tuple(F_e), G_e=tuple(G_e), F_x=tuple(F_x), Gamma=tuple(eqs.Gammas), Pi=Pi,
+                  certificates=certificates, spec=spec, report=report.to_dict(), notes=notes)
