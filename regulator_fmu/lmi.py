@@ -1,18 +1,32 @@
 """LMIs for common-Lyapunov state feedback and output injection (cvxpy + Clarabel).
 
-State feedback (Lemma 2): find ``W = W^T >= I`` and ``Y_i`` with
+State feedback (Lemma 2 of the method): find ``W = W^T >= I`` and ``Y_i`` with
 
     [[alpha^2 W, (A_i W + B_i Y_i)^T], [A_i W + B_i Y_i, W]] >= eps I
 
 for every mode; ``F_i = Y_i W^{-1}`` gives
 ``(A_i + B_i F_i)^T W^{-1} (A_i + B_i F_i) <= alpha^2 W^{-1}``.
 
+We solve the equivalent problem with ``Y_i`` eliminated (elimination lemma):
+``Y_i`` exists exactly when
+
+    N_i^T (A_i W A_i^T - alpha^2 W) N_i <= -eps I,     N_i a basis of ker B_i^T,
+
+an LMI in ``W`` alone with one ``(n - m) x (n - m)`` block per mode instead
+of ``2n x 2n`` (the interior-point cost falls by orders of magnitude).  With
+``P = W^{-1}`` the gain ``F*_i = -(B_i^T P B_i)^+ B_i^T P A_i`` attains the
+Loewner-smallest ``(A_i + B_i F)^T P (A_i + B_i F)``, so it satisfies the
+inequality whenever any gain does.  Gain size: ``"min_gain"`` then shrinks
+``F_i = (1 - t_i) F*_i`` with the largest ``t_i`` in ``[0, 1]`` that keeps the
+rate ``alpha`` (closed form: cross terms vanish because
+``B_i^T P (A_i + B_i F*_i) = 0``); ``"max_decay"`` keeps ``F*_i``.
+
 Output injection (Appendix A) is the dual problem: ``A_i + G_i E_i`` is
 quadratically stable with Lyapunov matrix ``S`` exactly when
-``A_i^T + E_i^T G_i^T`` is with ``S^{-1}``; solving the state-feedback LMI on
-the transposed data gives ``S = W`` and ``Z_i = S G_i = Y_i^T``: the
-dual of the direct form ``[[alpha^2 S, (S A_i + Z_i E_i)^T],
-[S A_i + Z_i E_i, S]] >= eps I`` with ``G_i = S^{-1} Z_i``, so one piece of code serves both.
+``A_i^T + E_i^T G_i^T`` is with ``S^{-1}`` (same spectral norm), so the
+state-feedback code on ``(A_i^T, E_i^T)`` gives ``G_i = F_i^T`` and
+``S = W``; the direct form ``[[alpha^2 S, (S A_i + Z_i E_i)^T], [S A_i + Z_i
+E_i, S]] >= eps I`` with ``Z_i = S G_i`` holds for the result.
 
 Every result is re-checked by :func:`certificates.lyapunov_rate`; a solver
 answer that does not pass the check is never returned.
@@ -27,6 +41,7 @@ import numpy as np
 from plant_fmu.exceptions import SolverError
 
 from .certificates import lyapunov_rate
+from .subspaces import kernel
 
 __all__ = ["LMIOptions", "GainResult", "state_feedback_gains", "output_injection_gains", "DecayRateWarning"]
 
@@ -45,9 +60,10 @@ class LMIOptions:
         Requested decay rate per sample (``0 < alpha < 1``).
     eps : float
         Margin of the strict inequalities (``... >= eps I``), with ``W >= I``.
-    gain_objective : {"min_gain", "feasible"}
-        ``"min_gain"`` minimises a bound on the gains (``||Y_i||_2``) plus a
-        small multiple of ``trace(W)/n``; ``"feasible"`` returns any solution.
+    gain_objective : {"min_gain", "max_decay"}
+        ``"min_gain"`` shrinks each gain as far as the rate ``alpha`` allows;
+        ``"max_decay"`` keeps the gain that contracts most in the Lyapunov
+        metric (faster, larger gains).
     fallback : bool
         When ``alpha`` is not reachable, bisect for the best reachable rate and
         use a slightly slower one (with a :class:`DecayRateWarning`).
@@ -61,8 +77,8 @@ class LMIOptions:
     def __post_init__(self):
         if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 1.0):
             raise ValueError(f"decay rate alpha must lie in (0, 1); got {self.alpha!r}")
-        if self.gain_objective not in ("min_gain", "feasible"):
-            raise ValueError(f"gain_objective must be 'min_gain' or 'feasible'; got {self.gain_objective!r}")
+        if self.gain_objective not in ("min_gain", "max_decay"):
+            raise ValueError(f"gain_objective must be 'min_gain' or 'max_decay'; got {self.gain_objective!r}")
         if not self.eps > 0:
             raise ValueError(f"eps must be positive; got {self.eps!r}")
 
@@ -98,7 +114,7 @@ class GainResult:
 
 
 class _FeedbackLMI:
-    """The Lemma 2 problem for given (A_i, B_i), with alpha as a parameter."""
+    """The state-feedback problem for given (A_i, B_i), ``Y_i`` eliminated, alpha a parameter."""
 
     def __init__(self, As, Bs, options):
         self.As = [np.asarray(A, float) for A in As]
@@ -108,53 +124,52 @@ class _FeedbackLMI:
         self.opts = options
         self.alpha2 = cp.Parameter(nonneg=True)
         self.W = cp.Variable((n, n), symmetric=True)
-        self.Ys = [cp.Variable((B.shape[1], n)) if B.shape[1] else None for B in self.Bs]
-        eps = options.eps
-        stability = [self.W >> np.eye(n)]
-        size = []
-        self.t = cp.Variable(nonneg=True)
-        for A, B, Y in zip(self.As, self.Bs, self.Ys):
-            AW = A @ self.W + (B @ Y if Y is not None else 0)
-            # symmetric by construction: the off-diagonal blocks are each other's transposes
-            block = cp.bmat([[self.alpha2 * self.W, AW.T], [AW, self.W]])
-            stability.append(0.5 * (block + block.T) >> eps * np.eye(2 * n))
-            if Y is not None:
-                k = Y.shape[0]
-                g = cp.bmat([[self.t * np.eye(n), Y.T], [Y, np.eye(k)]])
-                size.append(0.5 * (g + g.T) >> 0)
-        self.feas = cp.Problem(cp.Minimize(0), stability)
-        if options.gain_objective == "min_gain":
-            self.problem = cp.Problem(cp.Minimize(self.t + 1e-3 * cp.trace(self.W) / n), stability + size)
-        else:
-            self.problem = self.feas
+        cons = [self.W >> np.eye(n)]
+        for A, B in zip(self.As, self.Bs):
+            Nb = kernel(B.T) if B.shape[1] else np.eye(n)
+            if Nb.shape[1] == 0:
+                continue  # B_i has full row rank: any rate is reachable in this mode
+            Q = Nb.T @ (A @ self.W @ A.T - self.alpha2 * self.W) @ Nb
+            cons.append(0.5 * (Q + Q.T) << -options.eps * np.eye(Nb.shape[1]))
+        # small trace keeps W (and so P = W^-1) well conditioned
+        self.problem = cp.Problem(cp.Minimize(cp.trace(self.W) / n), cons)
 
-    def _gains(self):
-        W = self.W.value
-        Winv = np.linalg.inv(0.5 * (W + W.T))
+    def _gains(self, alpha):
+        W = 0.5 * (self.W.value + self.W.value.T)
+        P = np.linalg.inv(W)
+        P = 0.5 * (P + P.T)
         Fs = []
-        for B, Y in zip(self.Bs, self.Ys):
-            Fs.append(Y.value @ Winv if Y is not None else np.zeros((B.shape[1], self.n)))
-        return Fs, Winv
+        for A, B in zip(self.As, self.Bs):
+            if B.shape[1] == 0:
+                Fs.append(np.zeros((0, self.n)))
+                continue
+            H = B.T @ P @ B
+            F = -np.linalg.pinv(0.5 * (H + H.T)) @ (B.T @ P @ A)
+            if self.opts.gain_objective == "min_gain":
+                F = (1.0 - _shrink(A, B, F, P, alpha)) * F
+            Fs.append(F)
+        return Fs, P
 
-    def solve(self, alpha, feasibility_only=False):
+    def solve(self, alpha):
         """Return ``(gains, P, rate, status)`` or ``None`` when infeasible or uncertified."""
         self.alpha2.value = float(alpha) ** 2
-        prob = self.feas if feasibility_only else self.problem
         for attempt in range(2):
             try:
-                if attempt == 0:
-                    prob.solve(solver=cp.CLARABEL)
-                else:  # a retry with more iterations and tighter tolerances
-                    prob.solve(solver=cp.CLARABEL, max_iter=500, tol_gap_abs=1e-10, tol_gap_rel=1e-10,
-                               tol_feas=1e-10)
+                with warnings.catch_warnings():
+                    # an inaccurate answer is judged by the eigenvalue check below, not by its status
+                    warnings.simplefilter("ignore", UserWarning)
+                    if attempt == 0:
+                        self.problem.solve(solver=cp.CLARABEL)
+                    else:  # a retry with more iterations
+                        self.problem.solve(solver=cp.CLARABEL, max_iter=500)
             except cp.error.SolverError:
                 continue
-            status = prob.status
+            status = self.problem.status
             if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
                 return None
             if self.W.value is None:
                 continue
-            Fs, P = self._gains()
+            Fs, P = self._gains(alpha)
             closed = [A + B @ F for A, B, F in zip(self.As, self.Bs, Fs)]
             rate = lyapunov_rate(P, closed)
             # accept only what the eigenvalue check confirms (small slack for solver accuracy)
@@ -163,13 +178,39 @@ class _FeedbackLMI:
         return None
 
 
+def _shrink(A, B, F, P, alpha, safety=0.98):
+    """Largest ``t`` in [0, 1] with ``(A + (1-t) B F)^T P (A + (1-t) B F) <= alpha^2 P``.
+
+    With ``A* = A + B F`` and ``B^T P A* = 0`` the left side is
+    ``A*^T P A* + t^2 F^T B^T P B F``, so ``t^2`` is the smallest generalized
+    eigenvalue of ``(alpha^2 P - A*^T P A*, F^T B^T P B F)``; ``safety``
+    keeps a margin from the boundary.
+    """
+    Astar = A + B @ F
+    R = alpha ** 2 * P - Astar.T @ P @ Astar
+    R = 0.5 * (R + R.T)
+    G = F.T @ (B.T @ P @ B) @ F
+    G = 0.5 * (G + G.T)
+    if np.linalg.eigvalsh(R)[0] <= 0:
+        return 0.0
+    if not np.any(G):
+        return 0.0
+    # smallest lambda with G v = lambda^-1 R v  <=>  largest mu of (G, R); t^2 <= 1 / mu
+    L = np.linalg.cholesky(R)
+    Li = np.linalg.inv(L)
+    mu = float(np.linalg.eigvalsh(Li @ G @ Li.T)[-1])
+    if mu <= 0:
+        return safety
+    return float(min(1.0, np.sqrt(1.0 / mu)) * safety)
+
+
 def _best_alpha(lmi, lo, hi=1.0 - 1e-6, tol=2e-3):
     """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
-    if lmi.solve(hi, feasibility_only=True) is None:
+    if lmi.solve(hi) is None:
         return None
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        if lmi.solve(mid, feasibility_only=True) is None:
+        if lmi.solve(mid) is None:
             lo = mid
         else:
             hi = mid

@@ -254,7 +254,7 @@ def check_solvability(spec, feedback_options=None, observer_options=None):
     else:
         L0, Bred = _internal_dynamics(spec, V_R, R)
         try:
-            res = state_feedback_gains(L0, Bred, LMIOptions(alpha=1.0 - 1e-6, gain_objective="feasible",
+            res = state_feedback_gains(L0, Bred, LMIOptions(alpha=1.0 - 1e-6, gain_objective="max_decay",
                                                             fallback=False), what="internal dynamics")
             conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
                                    f"dim V*_R ∩ P = {sp.dim(R)}; common Lyapunov function found, "

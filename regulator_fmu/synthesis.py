@@ -31,7 +31,7 @@ class SynthesisOptions:
         Decay rates per sample requested from the state feedback and the
         output injection (default 0.9 each: errors visible through the first
         switch of the example at 3 s, small by 7 s).
-    gain_objective : {"min_gain", "feasible"}
+    gain_objective : {"min_gain", "max_decay"}
         ``"min_gain"`` keeps the gains small (see :class:`LMIOptions`).
     eps : float
         LMI margin.

@@ -1,0 +1,94 @@
+"""Simulation results: one row per sample, as arrays, a structured array and CSV."""
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from plant_fmu.exceptions import SimulationError
+
+__all__ = ["Results", "read_csv"]
+
+
+@dataclass(frozen=True, eq=False)
+class Results:
+    """Closed-loop signals at the samples ``t_k = t0 + k T_s``.
+
+    Attributes
+    ----------
+    time : ndarray (K,)
+    sigma : ndarray of int (K,)
+    e, y, r : ndarray (K, p)
+        Error (reference minus output), output ``C x``, reference ``Eg xg``.
+    u : ndarray (K, m)
+        Plant input.
+    """
+
+    time: np.ndarray
+    sigma: np.ndarray
+    e: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    u: np.ndarray
+
+    @property
+    def columns(self):
+        """Column names ``time, sigma, e[1].., y[1].., r[1].., u[1]..``."""
+        p, m = self.e.shape[1], self.u.shape[1]
+        return (["time", "sigma"] + [f"e[{j}]" for j in range(1, p + 1)] + [f"y[{j}]" for j in range(1, p + 1)]
+                + [f"r[{j}]" for j in range(1, p + 1)] + [f"u[{j}]" for j in range(1, m + 1)])
+
+    def __len__(self):
+        return int(self.time.shape[0])
+
+    def to_structured(self):
+        """A numpy structured array with one field per column."""
+        cols = self.columns
+        dtype = [(c, np.int64 if c == "sigma" else np.float64) for c in cols]
+        out = np.zeros(len(self), dtype=dtype)
+        out["time"], out["sigma"] = self.time, self.sigma
+        p, m = self.e.shape[1], self.u.shape[1]
+        for j in range(p):
+            out[f"e[{j + 1}]"], out[f"y[{j + 1}]"], out[f"r[{j + 1}]"] = self.e[:, j], self.y[:, j], self.r[:, j]
+        for j in range(m):
+            out[f"u[{j + 1}]"] = self.u[:, j]
+        return out
+
+    def to_csv(self, path):
+        """Write the results as CSV (header row, then one row per sample, full precision)."""
+        path = Path(path)
+        arr = self.to_structured()
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.columns)
+            for row in arr:
+                w.writerow([int(v) if name == "sigma" else repr(float(v)) for name, v in zip(self.columns, row)])
+        return path
+
+    def max_abs_difference(self, other):
+        """Largest absolute difference of ``e``, ``y``, ``r``, ``u`` between two runs of equal length."""
+        if len(self) != len(other) or self.e.shape != other.e.shape or self.u.shape != other.u.shape:
+            raise SimulationError(f"results of different shapes cannot be compared ({len(self)} vs {len(other)} rows)")
+        if np.any(self.sigma != other.sigma):
+            raise SimulationError("results with different switching signals cannot be compared")
+        return float(max(np.max(np.abs(getattr(self, k) - getattr(other, k))) for k in ("e", "y", "r", "u")))
+
+
+def read_csv(path):
+    """Read a results CSV written by :meth:`Results.to_csv`."""
+    path = Path(path)
+    with path.open() as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise SimulationError(f"{path} is empty")
+    header, data = rows[0], np.array(rows[1:], dtype=float)
+    idx = {c: k for k, c in enumerate(header)}
+    p = sum(1 for c in header if c.startswith("e["))
+    m = sum(1 for c in header if c.startswith("u["))
+
+    def block(prefix, count):
+        return data[:, [idx[f"{prefix}[{j}]"] for j in range(1, count + 1)]].reshape(len(data), count)
+
+    return Results(time=data[:, idx["time"]], sigma=data[:, idx["sigma"]].astype(int), e=block("e", p),
+                   y=block("y", p), r=block("r", p), u=block("u", m))

@@ -1,0 +1,171 @@
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from plant_fmu import (SpecError, SpecTypeError, default_spec, load_spec, parse_sigma, schedule_to_sigma,
+                       spec_from_dict)
+from conftest import SHARED_EXAMPLE
+
+
+@pytest.mark.skipif(not SHARED_EXAMPLE.is_file(), reason="shared reference file not beside the checkout")
+def test_shared_reference_loads_as_is():
+    spec = load_spec(SHARED_EXAMPLE)
+    assert (spec.n, spec.m, spec.p, spec.ng, spec.n_modes) == (6, 3, 2, 4, 2)
+    assert spec.sampling_time == 0.1
+    assert spec.experiment.samples == 100
+    assert spec.experiment.x0 is None  # the note gives none
+    assert np.all(spec.mode(2).D == 0)
+
+
+def test_default_spec_is_the_example(example_json):
+    spec = default_spec()
+    for i in ("1", "2"):
+        for k in ("A", "B", "C", "Ag", "Eg"):
+            np.testing.assert_array_equal(getattr(spec.mode(int(i)), k), np.array(example_json["modes"][i][k]))
+    np.testing.assert_array_equal(spec.experiment.sigma, example_json["experiment"]["sigma"]["per_sample"])
+    sig = spec.experiment.sigma
+    assert np.all(sig[:30] == 1) and np.all(sig[30:70] == 2) and np.all(sig[70:] == 1)
+    np.testing.assert_array_equal(spec.experiment.xg0, [1.0, 0.1, -0.5, 0.05])
+
+
+def test_round_trip(example_spec):
+    again = spec_from_dict(json.loads(json.dumps(example_spec.to_dict())))
+    for a, b in zip(example_spec.modes, again.modes):
+        for k in ("A", "B", "C", "Ag", "Eg", "D"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    np.testing.assert_array_equal(again.experiment.sigma, example_spec.experiment.sigma)
+    np.testing.assert_array_equal(again.experiment.xg0, example_spec.experiment.xg0)
+
+
+def test_schedule():
+    sig = schedule_to_sigma([[0, 1], [30, 2], [70, 1]], 100, 2)
+    np.testing.assert_array_equal(sig, default_spec().experiment.sigma)
+    with pytest.raises(SpecError, match="start at sample 0"):
+        schedule_to_sigma([[1, 1]], 10)
+    with pytest.raises(SpecError, match="must increase"):
+        schedule_to_sigma([[0, 1], [5, 2], [5, 1]], 10)
+    with pytest.raises(SpecError, match="outside the modes 1..2"):
+        schedule_to_sigma([[0, 1], [5, 3]], 10, 2)
+
+
+@pytest.fixture()
+def raw(example_json):
+    d = copy.deepcopy(example_json)
+    d.pop("published")
+    return d
+
+
+def _bad(d, exc=SpecError):
+    with pytest.raises(exc) as info:
+        spec_from_dict(d)
+    return str(info.value)
+
+
+def test_wrong_row_count(raw):
+    raw["modes"]["2"]["B"] = raw["modes"]["2"]["B"][:5]
+    assert _bad(raw) == "matrix B of mode 2 has 5 rows; expected 6"
+
+
+def test_wrong_column_count(raw):
+    raw["modes"]["1"]["C"] = [row[:5] for row in raw["modes"]["1"]["C"]]
+    assert _bad(raw) == "matrix C of mode 1 has 5 columns; expected 6"
+
+
+def test_non_square_A(raw):
+    raw["modes"]["1"]["A"] = [row[:5] for row in raw["modes"]["1"]["A"]]
+    assert "matrix A of mode 1 has 5 columns; expected 6" in _bad(raw)
+
+
+def test_ragged_rows(raw):
+    raw["modes"]["1"]["Ag"][2] = [1.0, 1.0]
+    assert "matrix Ag of mode 1 has rows of different lengths" in _bad(raw)
+
+
+def test_inconsistent_modes(raw):
+    m2 = raw["modes"]["2"]
+    m2["B"] = [row[:2] for row in m2["B"]]
+    msg = _bad(raw)
+    assert "matrix B of mode 2 has 2 columns; expected 3 as in mode 1" in msg
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite(raw, bad):
+    raw["modes"]["2"]["A"][3][4] = bad
+    assert "matrix A of mode 2 has a non-finite entry" in _bad(raw)
+    assert "row 4, column 5" in _bad(raw)
+
+
+def test_missing_fields(raw):
+    d = copy.deepcopy(raw)
+    del d["modes"]["1"]["Eg"]
+    assert _bad(d) == "mode 1 is missing matrix Eg"
+    d = copy.deepcopy(raw)
+    del d["sampling_time_s"]
+    assert "missing 'sampling_time_s'" in _bad(d)
+    d = copy.deepcopy(raw)
+    del d["modes"]
+    assert "missing 'modes'" in _bad(d)
+
+
+def test_unknown_fields(raw):
+    d = copy.deepcopy(raw)
+    d["modes"]["1"]["Q"] = [[1.0]]
+    assert "unknown field 'Q' in mode 1" in _bad(d)
+    d = copy.deepcopy(raw)
+    d["sampling_time"] = 0.1
+    assert "unknown field 'sampling_time'" in _bad(d)
+    d = copy.deepcopy(raw)
+    d["experiment"]["duration"] = 3
+    assert "unknown field 'duration' in experiment" in _bad(d)
+
+
+def test_sigma_outside_modes(raw):
+    raw["experiment"]["sigma"]["per_sample"][42] = 3
+    assert _bad(raw) == "sigma at sample 42 is 3, outside the modes 1..2"
+    raw["experiment"]["sigma"]["per_sample"][42] = 0
+    assert "outside the modes 1..2" in _bad(raw)
+
+
+def test_sigma_length_mismatch(raw):
+    raw["experiment"]["sigma"]["per_sample"] = raw["experiment"]["sigma"]["per_sample"][:99]
+    assert "sigma has 99 samples; experiment.samples is 100" in _bad(raw)
+
+
+def test_bad_types_and_values(raw):
+    d = copy.deepcopy(raw)
+    d["modes"]["1"]["A"] = "eye(6)"
+    assert "matrix A of mode 1 must be a list of rows" in _bad(d, SpecTypeError)
+    d = copy.deepcopy(raw)
+    d["sampling_time_s"] = -0.1
+    assert "sampling_time_s must be a positive" in _bad(d)
+    d = copy.deepcopy(raw)
+    d["modes"] = {"1": d["modes"]["1"], "3": d["modes"]["2"]}
+    assert 'modes must be keyed "1".."2"' in _bad(d)
+    d = copy.deepcopy(raw)
+    d["modes"]["1"]["D"] = [[0.0] * 3] * 6
+    assert "matrix D of mode 1 has 3 columns; expected 4" in _bad(d)
+    d = copy.deepcopy(raw)
+    d["experiment"]["initial_state"] = {"x0": [0.0] * 5}
+    assert "vector x0 has 5 entries; expected 6" in _bad(d)
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(SpecError, match="does not exist"):
+        load_spec(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(SpecError, match="is not valid JSON"):
+        load_spec(bad)
+
+
+def test_errors_are_value_and_type_errors():
+    assert issubclass(SpecError, ValueError) and issubclass(SpecTypeError, TypeError)
+
+
+def test_parse_sigma_forms():
+    np.testing.assert_array_equal(parse_sigma([1, 2, 2], 2), [1, 2, 2])
+    np.testing.assert_array_equal(parse_sigma({"schedule": [[0, 2], [2, 1]]}, 2, samples=4), [2, 2, 1, 1])
+    with pytest.raises(SpecError, match="integer mode number"):
+        parse_sigma([1, 1.5], 2)
