@@ -107,16 +107,131 @@ def build_parser():
     p.add_argument("--depth", type=int, default=None, help="longest product length for the JSR lower bound")
     p.set_defaults(func=cmd_verify)
 
-    _add_fmu_commands(sub)
+    p = sub.add_parser("reproduce", help="the paper's experiment end to end on the built-in example (or a spec)")
+    p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
+    p.add_argument("--out", default="swreg-out", help="output folder (default swreg-out)")
+    p.add_argument("--force", action="store_true", help="replace swreg's files in an existing output folder")
+    _add_state_options(p, regulator=True)
+    _add_sigma_options(p)
+    _add_synthesis_options(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("export", help="build plant.fmu and regulator.fmu from a design file")
+    p.add_argument("design", help="design JSON file")
+    p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
+                                                "built-in example)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
+    _add_state_options(p, regulator=True)
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("simulate", help="co-simulate a plant FMU and a regulator FMU with fmpy")
+    p.add_argument("plant", help="plant FMU")
+    p.add_argument("regulator", help="regulator FMU")
+    p.add_argument("-o", "--output", default=None, help="write the results as CSV to this file")
+    p.add_argument("--force", action="store_true", help="overwrite an existing CSV file")
+    p.add_argument("--plot", default=None, metavar="PNG", help="also plot the error to this PNG file")
+    _add_state_options(p, regulator=True)
+    _add_sigma_options(p)
+    p.set_defaults(func=cmd_simulate)
     return parser
 
 
-def _add_fmu_commands(sub):
+def _vector(text):
     try:
-        from . import commands
-    except ImportError:
-        return
-    commands.add_commands(sub, _add_synthesis_options, _synthesis_options)
+        return [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}") from None
+
+
+def _add_state_options(p, regulator):
+    p.add_argument("--x0", type=_vector, default=None, metavar="V1,V2,..", help="initial plant state")
+    p.add_argument("--xg0", type=_vector, default=None, metavar="V1,V2,..", help="initial exosystem state")
+    if regulator:
+        p.add_argument("--xr0", type=_vector, default=None, metavar="V1,V2,..", help="initial regulator state")
+
+
+def _add_sigma_options(p):
+    p.add_argument("--sigma", default=None,
+                   help="switching signal: modes per sample '1,1,2,...', run lengths '1x30,2x40,1x30', or a "
+                        "schedule of first samples 'schedule:0=1,30=2,70=1' with --samples "
+                        "(default: the spec's experiment; for simulate, the built-in example's)")
+    p.add_argument("--samples", type=int, default=None, help="number of samples for a schedule")
+
+
+def parse_sigma_text(text, samples=None):
+    """Parse the --sigma forms into a per-sample list of modes."""
+    from plant_fmu.spec import schedule_to_sigma
+
+    text = text.strip()
+    try:
+        if text.startswith("schedule:"):
+            if samples is None:
+                raise SwregError("a sigma schedule needs --samples")
+            pairs = []
+            for item in text[len("schedule:"):].split(","):
+                k, mode = item.split("=")
+                pairs.append([int(k), int(mode)])
+            return schedule_to_sigma(pairs, samples).tolist()
+        out = []
+        for item in text.split(","):
+            item = item.strip()
+            if "x" in item:
+                mode, count = item.split("x")
+                out += [int(mode)] * int(count)
+            elif item:
+                out.append(int(item))
+    except ValueError:
+        raise SwregError(f"cannot read the switching signal {text!r}; see swreg simulate --help") from None
+    if samples is not None and len(out) != samples:
+        raise SwregError(f"the switching signal has {len(out)} samples; --samples is {samples}")
+    return out
+
+
+def cmd_reproduce(args, out):
+    from .experiment import reproduce
+
+    spec = _spec(args.spec)
+    sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
+    result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
+                       xr0=args.xr0, sigma=sigma, force=args.force)
+    print(result.summary(), file=out)
+    return EXIT_OK if result.verification.certified else EXIT_FAIL
+
+
+def cmd_export(args, out):
+    from regulator_fmu.design import load_design
+
+    from .experiment import export_fmus
+
+    design = load_design(args.design)
+    spec = load_spec(args.spec) if args.spec else (design.spec if design.spec is not None else load_spec(None))
+    x0, xg0, xr0 = spec.initial_state(args.x0, args.xg0, args.xr0, nr=design.nr)
+    plant, reg = export_fmus(design, spec, Path(args.out), x0, xg0, xr0, overwrite=args.force)
+    print(f"wrote {plant} and {reg}", file=out)
+    return EXIT_OK
+
+
+def cmd_simulate(args, out):
+    from .master import cosimulate
+    from .plots import plot_error
+
+    if args.output and Path(args.output).exists() and not args.force:
+        raise SwregError(f"{args.output} exists already; not overwriting it (use --force)")
+    if args.sigma:
+        sigma = parse_sigma_text(args.sigma, args.samples)
+    else:
+        sigma = load_spec(None).experiment.sigma
+    results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
+    if args.output:
+        results.to_csv(args.output)
+    if args.plot:
+        plot_error(results, args.plot)
+    e = results.e
+    print(f"{len(results)} samples, t = {results.time[0]:g} .. {results.time[-1]:g} s; max |e| first "
+          f"{abs(e[0]).max():.4g}, last {abs(e[-1]).max():.3e}" + (f"; results in {args.output}" if args.output
+                                                                    else ""), file=out)
+    return EXIT_OK
 
 
 def main(argv=None, out=None):

@@ -55,6 +55,7 @@ class FMUInstance:
         if self.md.fmiVersion != "2.0" or self.md.coSimulation is None:
             raise FMUError(f"{self.path} is not an FMI 2.0 co-simulation FMU")
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.causality = {v.name: v.causality for v in self.md.modelVariables}
         self.unzipdir = extract(str(self.path))
 
         def logger(component, instance_name, status, category, message):
@@ -83,6 +84,15 @@ class FMUInstance:
         if missing:
             raise SimulationError(f"{self.path.name} has no variable {', '.join(missing)}")
         return [self.vr[n] for n in names]
+
+    def expect(self, role, names, causality):
+        """Raise unless every variable exists with the given causality."""
+        for name in names:
+            got = self.causality.get(name)
+            if got != causality:
+                found = "is missing" if got is None else f"has causality {got}"
+                raise SimulationError(f"{self.path.name} does not have the {role} interface: {name} {found}; "
+                                      f"expected causality {causality}")
 
     def count(self, prefix):
         k = 0
@@ -191,6 +201,10 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         p, m = plant.count("e"), plant.count("u")
         if p == 0 or m == 0:
             raise SimulationError(f"{plant.path.name} does not have the plant interface (u[..] inputs, e[..] outputs)")
+        plant.expect("plant", [f"{n}[{j + 1}]" for n in ("e", "y", "r") for j in range(p)], "output")
+        plant.expect("plant", [f"u[{j + 1}]" for j in range(m)] + ["sigma"], "input")
+        reg.expect("regulator", [f"u[{j + 1}]" for j in range(m)], "output")
+        reg.expect("regulator", [f"e[{j + 1}]" for j in range(p)] + ["sigma"], "input")
         if reg.count("e") != p or reg.count("u") != m:
             raise SimulationError(f"interface mismatch: the plant has {p} errors and {m} inputs, the regulator "
                                   f"takes {reg.count('e')} errors and gives {reg.count('u')} inputs")

@@ -1,0 +1,334 @@
+"""The plant and regulator FMUs: validity, semantics, faults, several instances, self-containment."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import venv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import simulate_closed_loop
+from cosim.master import FMUInstance, cosimulate
+from plant_fmu import FMUError, SimulationError
+from plant_fmu.fmu import build_plant_fmu
+from regulator_fmu.fmu import build_regulator_fmu
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory, example_spec, example_design):
+    d = tmp_path_factory.mktemp("fmus")
+    plant = build_plant_fmu(example_spec, d / "plant.fmu")
+    reg = build_regulator_fmu(example_design, d / "regulator.fmu")
+    return plant, reg
+
+
+def test_fmpy_validate_finds_no_problems(fmus):
+    from fmpy.validation import validate_fmu
+
+    for path in fmus:
+        assert validate_fmu(str(path)) == []
+
+
+def test_model_description(fmus):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmus[0]))
+    names = [v.name for v in md.modelVariables]
+    assert names[:4] == ["u[1]", "u[2]", "u[3]", "sigma"]
+    assert {"e[1]", "e[2]", "y[1]", "r[2]", "x0[6]", "xg0[4]", "Ts"} <= set(names)
+    assert all(v.description for v in md.modelVariables)
+    sigma = next(v for v in md.modelVariables if v.name == "sigma")
+    assert sigma.type == "Integer" and sigma.variability == "discrete"
+    assert float(md.defaultExperiment.stepSize) == 0.1 and float(md.defaultExperiment.stopTime) == pytest.approx(10.0)
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md.outputs}
+    assert deps["e[1]"] == ["sigma"]  # no feedthrough from u
+    md_r = read_model_description(str(fmus[1]))
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md_r.outputs}
+    assert deps["u[1]"] == ["sigma"]  # K = 0: u depends on the state and sigma only
+
+
+def test_refuses_to_overwrite(fmus, example_spec):
+    before = fmus[0].read_bytes()
+    with pytest.raises(FMUError, match="exists already"):
+        build_plant_fmu(example_spec, fmus[0])
+    assert fmus[0].read_bytes() == before
+
+
+def test_cosimulation_equals_numpy(fmus, example_spec, example_design):
+    res = cosimulate(*fmus, example_spec.experiment.sigma)
+    ref = simulate_closed_loop(example_spec, example_design)
+    assert len(res) == 100 and res.time[-1] == pytest.approx(9.9, abs=1e-12)
+    assert res.max_abs_difference(ref) < 1e-12
+    assert np.abs(res.e[-1]).max() < 1e-6
+
+
+def test_cosimulation_random_signal_and_states(fmus, example_spec, example_design):
+    rng = np.random.default_rng(7)
+    sigma = rng.integers(1, 3, size=150)
+    x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
+    res = cosimulate(*fmus, sigma, x0=x0, xg0=xg0, xr0=xr0)
+    ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
+    assert res.max_abs_difference(ref) < 1e-12
+
+
+def test_multi_sample_step_holds_inputs(fmus, example_spec):
+    """One doStep of 3 Ts = three samples with u and sigma held."""
+    inst = FMUInstance(fmus[0], "p").open()
+    try:
+        f = inst.fmu
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        inst._initialized = True
+        u = [0.3, -0.2, 0.1]
+        f.setReal(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
+        f.setInteger(inst.refs(["sigma"]), [2])
+        f.doStep(0.0, 0.3)
+        mo = example_spec.mode(2)
+        x, xg = example_spec.initial_state()[:2]
+        for _ in range(3):
+            x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
+        got = f.getReal(inst.refs(["e[1]", "e[2]"]))
+        np.testing.assert_allclose(got, mo.Eg @ xg - mo.C @ x, rtol=0, atol=1e-13)
+    finally:
+        inst.close()
+
+
+def _initialized(path, name="x"):
+    inst = FMUInstance(path, name).open()
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    inst.fmu.exitInitializationMode()
+    inst._initialized = True
+    return inst
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_bad_step_size(fmus, which):
+    from fmpy.fmi1 import FMICallException
+
+    inst = _initialized(fmus[which])
+    try:
+        with pytest.raises(FMICallException) as info:
+            inst.fmu.doStep(0.0, 0.15)
+        assert info.value.status >= 2  # discard: the step was refused
+        assert any(s == "ERROR" and "not a positive multiple of the sampling time" in m for s, m in inst.log)
+        inst.fmu.doStep(0.0, 0.1)  # the instance is still usable
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("bad_sigma", [0, 3])
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_sigma_outside_modes(fmus, which, bad_sigma):
+    from fmpy.fmi1 import FMICallException
+
+    inst = _initialized(fmus[which])
+    try:
+        inst.fmu.setInteger(inst.refs(["sigma"]), [bad_sigma])
+        with pytest.raises(FMICallException):
+            inst.fmu.doStep(0.0, 0.1)
+        assert any(s == "ERROR" and f"sigma = {bad_sigma} is outside the modes 1..2" in m for s, m in inst.log)
+        inst.fmu.setInteger(inst.refs(["sigma"]), [1])
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "u[2]"), (1, "e[1]")])
+def test_fault_nan_input(fmus, which, var):
+    from fmpy.fmi1 import FMICallException
+
+    inst = _initialized(fmus[which])
+    try:
+        inst.fmu.setReal(inst.refs([var]), [float("nan")])
+        with pytest.raises(FMICallException):
+            inst.fmu.doStep(0.0, 0.1)
+        assert any(s == "ERROR" and f"non-finite input {var} = nan" in m for s, m in inst.log)
+    finally:
+        inst.close()
+
+
+def test_master_reports_fmu_messages(fmus):
+    with pytest.raises(SimulationError, match=r"at sample 2.*sigma = 3 is outside the modes 1\.\.2"):
+        cosimulate(*fmus, [1, 1, 3, 1])
+
+
+def test_master_interface_errors(tmp_path, fmus):
+    with pytest.raises(FMUError, match="does not exist"):
+        cosimulate(tmp_path / "none.fmu", fmus[1], [1])
+    with pytest.raises(SimulationError, match="does not have the plant interface"):
+        cosimulate(fmus[1], fmus[0], [1])
+
+
+def test_reset_and_state(fmus):
+    inst = _initialized(fmus[0])
+    try:
+        f = inst.fmu
+        e_ref = inst.refs(["e[1]", "e[2]"])
+        f.setReal(inst.refs(["u[1]"]), [0.5])
+        for k in range(5):
+            f.doStep(0.1 * k, 0.1)
+        state = f.getFMUstate()
+        blob = f.serializeFMUstate(state)
+        later = []
+        for k in range(5, 9):
+            f.doStep(0.1 * k, 0.1)
+            later.append(f.getReal(e_ref))
+        f.setFMUstate(state)
+        again = []
+        for k in range(5, 9):
+            f.doStep(0.1 * k, 0.1)
+            again.append(f.getReal(e_ref))
+        assert again == later
+        restored = f.deSerializeFMUstate(blob)
+        f.setFMUstate(restored)
+        f.doStep(0.5, 0.1)
+        assert f.getReal(e_ref) == later[0]
+        f.freeFMUstate(state)
+        f.freeFMUstate(restored)
+        # reset returns to the initial state
+        f.reset()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        assert f.getReal(e_ref) == [1.0, -0.5]
+    finally:
+        inst.close()
+
+
+def test_two_plants_two_regulators_in_one_process(tmp_path, example_spec, example_design):
+    """Independent instances, also of a second, different plant loaded in the same process."""
+    from _systems import random_solvable_spec
+    from regulator_fmu import synthesize
+
+    other = random_solvable_spec(4, 2, 1, 3, seed=3)
+    other_design = synthesize(other)
+    reg2 = build_regulator_fmu(other_design, tmp_path / "reg2.fmu")  # regulator first: order does not matter
+    plant2 = build_plant_fmu(other, tmp_path / "plant2.fmu")
+    plant1 = build_plant_fmu(example_spec, tmp_path / "plant1.fmu")
+    reg1 = build_regulator_fmu(example_design, tmp_path / "reg1.fmu")
+    rng = np.random.default_rng(1)
+    runs = []
+    for spec, design, plant, reg in ((example_spec, example_design, plant1, reg1),
+                                     (other, other_design, plant2, reg2),
+                                     (example_spec, example_design, plant1, reg1)):
+        x0 = rng.standard_normal(spec.n)
+        runs.append((spec, design, plant, reg, x0, rng.integers(1, spec.n_modes + 1, size=40)))
+    # all six instances alive at once, stepped in an interleaved order
+    insts = []
+    try:
+        for _, _, plant, reg, x0, _ in runs:
+            r, p = _initialized(reg, f"r{len(insts)}"), FMUInstance(plant, f"p{len(insts)}").open()
+            p.fmu.setupExperiment(startTime=0.0)
+            p.fmu.enterInitializationMode()
+            p.fmu.setReal(p.refs([f"x0[{j + 1}]" for j in range(len(x0))]), x0.tolist())
+            p.fmu.exitInitializationMode()
+            p._initialized = True
+            insts.append((p, r))
+        outs = [[] for _ in runs]
+        for k in range(40):
+            for idx, ((spec, design, _, _, _, sigma), (p, r)) in enumerate(zip(runs, insts)):
+                s = [int(sigma[k])]
+                p.fmu.setInteger(p.refs(["sigma"]), s)
+                r.fmu.setInteger(r.refs(["sigma"]), s)
+                e = p.fmu.getReal(p.refs([f"e[{j + 1}]" for j in range(spec.p)]))
+                r.fmu.setReal(r.refs([f"e[{j + 1}]" for j in range(spec.p)]), e)
+                u = r.fmu.getReal(r.refs([f"u[{j + 1}]" for j in range(spec.m)]))
+                p.fmu.setReal(p.refs([f"u[{j + 1}]" for j in range(spec.m)]), u)
+                outs[idx].append(e)
+                p.fmu.doStep(0.1 * k, 0.1)
+                r.fmu.doStep(0.1 * k, 0.1)
+    finally:
+        for p, r in insts:
+            p.close()
+            r.close()
+    for (spec, design, _, _, x0, sigma), got in zip(runs, outs):
+        ref = simulate_closed_loop(spec, design, sigma, x0=x0)
+        np.testing.assert_allclose(np.array(got), ref.e, rtol=0, atol=1e-12)
+
+
+def test_fmpy_simulate_cli(fmus, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmus[0]), "--output-file",
+                        str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "out.csv").read_text().strip().splitlines()
+    assert rows[0].startswith('"time","e[1]"') and len(rows) == 102  # header + t = 0 .. 10 s
+
+
+ISOLATED = textwrap.dedent("""
+    import importlib.util, json, sys
+    for name in ("plant_fmu", "regulator_fmu", "cosim", "pythonfmu", "scipy", "cvxpy"):
+        assert importlib.util.find_spec(name) is None, name + " must not be importable here"
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def open_fmu(path, name):
+        md = read_model_description(path)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        return f, vr
+
+    sigma = json.loads(sys.argv[1])
+    plant, pv = open_fmu("plant.fmu", "plant")
+    reg, rv = open_fmu("regulator.fmu", "regulator")
+    errors = []
+    for k, s in enumerate(sigma):
+        plant.setInteger([pv["sigma"]], [s])
+        reg.setInteger([rv["sigma"]], [s])
+        e = plant.getReal([pv["e[1]"], pv["e[2]"]])
+        reg.setReal([rv["e[1]"], rv["e[2]"]], e)
+        u = reg.getReal([rv["u[1]"], rv["u[2]"], rv["u[3]"]])
+        plant.setReal([pv["u[1]"], pv["u[2]"], pv["u[3]"]], u)
+        errors.append(e)
+        plant.doStep(0.1 * k, 0.1)
+        reg.doStep(0.1 * k, 0.1)
+    for f in (plant, reg):
+        f.terminate()
+        f.freeInstance()
+    print(json.dumps(errors))
+""")
+
+
+def test_fmus_are_self_contained(tmp_path, fmus, example_spec, example_design):
+    """The FMUs copied to an empty folder, stepped in a fresh venv with only fmpy and numpy."""
+    import fmpy
+    import numpy
+
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(with_pip=False, system_site_packages=False).create(env_dir)
+    python = env_dir / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    host = Path(numpy.__file__).resolve().parents[1]
+    import attr
+    import lxml
+
+    for mod in (numpy, fmpy, lxml, attr):  # fmpy with its own dependencies, nothing else
+        src = Path(mod.__file__).resolve().parent
+        os.symlink(src, site / src.name)
+    for extra in ("numpy.libs", "attrs"):
+        if (host / extra).exists():
+            os.symlink(host / extra, site / extra)
+    work = tmp_path / "empty"
+    work.mkdir()
+    for path in fmus:
+        shutil.copy2(path, work / path.name)
+    sigma = example_spec.experiment.sigma.tolist()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    r = subprocess.run([str(python), "-I", "-c", ISOLATED, json.dumps(sigma)], cwd=work, capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = np.array(json.loads(r.stdout.strip().splitlines()[-1]))
+    ref = simulate_closed_loop(example_spec, example_design)
+    np.testing.assert_allclose(got, ref.e, rtol=0, atol=1e-12)
