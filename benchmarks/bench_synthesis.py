@@ -1,0 +1,85 @@
+"""Synthesis time and peak memory: the worked example, then growing sizes.
+
+Each case runs in a fresh subprocess, so its peak resident memory (ru_maxrss)
+and its time are its own.  Times exclude imports; "first" is the first
+synthesis in the process (cvxpy compiles its problems then), "warm" the
+median of three more.
+
+Usage: python benchmarks/bench_synthesis.py [--max-seconds S]
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = r"""
+import json, resource, sys, time, warnings
+sys.path.insert(0, TESTS_DIR)
+warnings.simplefilter("ignore")
+t0 = time.perf_counter()
+from plant_fmu import default_spec
+from regulator_fmu import synthesize, verify
+from _systems import random_solvable_spec
+t_import = time.perf_counter() - t0
+case = json.loads(sys.argv[1])
+if case["kind"] == "example":
+    spec = default_spec()
+else:
+    spec = random_solvable_spec(case["n"], case["m"], case["p"], case["modes"], seed=case.get("seed", 0))
+t = time.perf_counter()
+design = synthesize(spec)
+first = time.perf_counter() - t
+warm = []
+for _ in range(case.get("repeat", 0)):
+    t = time.perf_counter()
+    synthesize(spec)
+    warm.append(time.perf_counter() - t)
+t = time.perf_counter()
+v = verify(spec, design)
+t_verify = time.perf_counter() - t
+warm.sort()
+print(json.dumps({"import_s": t_import, "first_s": first, "warm_s": warm[len(warm) // 2] if warm else None,
+                  "verify_s": t_verify, "certified": v.certified, "n_e": spec.n_e, "nr": design.nr,
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def run(case, timeout):
+    code = CHILD.replace("TESTS_DIR", repr(str(ROOT / "tests")))
+    try:
+        r = subprocess.run([sys.executable, "-c", code, json.dumps(case)], capture_output=True, text=True,
+                           timeout=timeout, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return {"error": f"over {timeout:g} s"}
+    if r.returncode != 0:
+        return {"error": r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit {r.returncode}"}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--max-seconds", type=float, default=900, help="time limit per case")
+    args = ap.parse_args()
+    cases = [{"kind": "example", "repeat": 3, "label": "worked example (n=6, m=3, p=2, ng=4, 2 modes)"}]
+    for n, modes in ((6, 2), (12, 2), (24, 2), (24, 4), (40, 4), (60, 2), (60, 4), (60, 8)):
+        cases.append({"kind": "random", "n": n, "m": 3, "p": 2, "modes": modes, "repeat": 0,
+                      "label": f"random ramps n={n}, m=3, p=2, ng=4, {modes} modes"})
+    print(f"python {sys.version.split()[0]}, one subprocess per case, limit {args.max_seconds:g} s each")
+    print(f"{'case':<48} {'first [s]':>10} {'warm [s]':>9} {'verify [s]':>10} {'peak RSS [MB]':>14}  certified")
+    for case in cases:
+        res = run(case, args.max_seconds)
+        if "error" in res:
+            print(f"{case['label']:<48} {'-':>10} {'-':>9} {'-':>10} {'-':>14}  {res['error']}")
+            continue
+        warm = f"{res['warm_s']:.3f}" if res["warm_s"] is not None else "-"
+        print(f"{case['label']:<48} {res['first_s']:>10.3f} {warm:>9} {res['verify_s']:>10.3f} "
+              f"{res['peak_rss_mb']:>14.0f}  {res['certified']}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
