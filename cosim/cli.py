@@ -87,6 +87,25 @@ def cmd_verify(args, out):
     return EXIT_OK if result.certified else EXIT_FAIL
 
 
+def _simulate_libcosim(args, sigma):
+    import tempfile
+
+    from fmpy import read_model_description
+
+    from plant_fmu.switching import build_switching_fmu
+
+    from .libcosim_engine import run_fmus_libcosim
+
+    md = read_model_description(str(args.plant))
+    names = [v.name for v in md.modelVariables]
+    p = sum(1 for n in names if n.startswith("e["))
+    m = sum(1 for n in names if n.startswith("u["))
+    ts = float(md.defaultExperiment.stepSize)
+    with tempfile.TemporaryDirectory() as tmp:
+        sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
+        return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
                                      "synthesis, verification, FMU export and co-simulation.")
@@ -116,13 +135,14 @@ def build_parser():
     _add_synthesis_options(p)
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("export", help="build plant.fmu and regulator.fmu from a design file")
+    p = sub.add_parser("export", help="build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design")
     p.add_argument("design", help="design JSON file")
     p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
                                                 "built-in example)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
     _add_state_options(p, regulator=True)
+    _add_sigma_options(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("simulate", help="co-simulate a plant FMU and a regulator FMU with fmpy")
@@ -131,10 +151,23 @@ def build_parser():
     p.add_argument("-o", "--output", default=None, help="write the results as CSV to this file")
     p.add_argument("--force", action="store_true", help="overwrite an existing CSV file")
     p.add_argument("--plot", default=None, metavar="PNG", help="also plot the error to this PNG file")
+    p.add_argument("--engine", choices=["fmpy", "libcosim"], default="fmpy",
+                   help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' "
+                        "extra; at a switching instant its u(k) uses the previous mode, see the README)")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p)
     p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("doctor", help="print the environment a non-Python FMI host needs for swreg's FMUs")
+    p.set_defaults(func=cmd_doctor)
     return parser
+
+
+def cmd_doctor(args, out):
+    from .doctor import doctor_report
+
+    text, ok = doctor_report()
+    print(text, file=out)
+    return EXIT_OK if ok else EXIT_FAIL
 
 
 def _vector(text):
@@ -207,8 +240,9 @@ def cmd_export(args, out):
     design = load_design(args.design)
     spec = load_spec(args.spec) if args.spec else (design.spec if design.spec is not None else load_spec(None))
     x0, xg0, xr0 = spec.initial_state(args.x0, args.xg0, args.xr0, nr=design.nr)
-    plant, reg = export_fmus(design, spec, Path(args.out), x0, xg0, xr0, overwrite=args.force)
-    print(f"wrote {plant} and {reg}", file=out)
+    sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
+    built = export_fmus(design, spec, Path(args.out), x0, xg0, xr0, sigma=sigma, overwrite=args.force)
+    print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 
 
@@ -222,7 +256,10 @@ def cmd_simulate(args, out):
         sigma = parse_sigma_text(args.sigma, args.samples)
     else:
         sigma = load_spec(None).experiment.sigma
-    results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
+    if args.engine == "libcosim":
+        results = _simulate_libcosim(args, sigma)
+    else:
+        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
     if args.output:
         results.to_csv(args.output)
     if args.plot:

@@ -11,6 +11,7 @@ import numpy as np
 from plant_fmu.exceptions import SwregError
 from plant_fmu.fmu import build_plant_fmu
 from plant_fmu.spec import default_spec
+from plant_fmu.switching import build_switching_fmu
 from regulator_fmu.fmu import build_regulator_fmu
 from regulator_fmu.solvability import check_solvability
 from regulator_fmu.synthesis import SynthesisOptions, synthesize
@@ -19,10 +20,12 @@ from regulator_fmu.verify import verify
 from .master import cosimulate
 from .numpy_sim import simulate_closed_loop
 from .plots import plot_error
+from .ssp import write_ssp
 
 __all__ = ["ExperimentResult", "reproduce", "export_fmus", "OUTPUT_FILES"]
 
-OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "results.csv", "error.png", "summary.json")
+OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
+                "summary.json")
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,15 +91,32 @@ def _prepare_out_dir(out_dir, force):
     return out_dir
 
 
-def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, overwrite=False):
-    """Build ``plant.fmu`` and ``regulator.fmu`` for a design into ``out_dir``."""
+def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False):
+    """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
+
+    ``sigma`` (per sample) defaults to the spec's experiment signal, else the
+    built-in example's.  Returns a dict name -> path.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     design.check_against(spec)
-    plant = build_plant_fmu(spec, out_dir / "plant.fmu", x0=x0, xg0=xg0, overwrite=overwrite)
-    reg = build_regulator_fmu(design, out_dir / "regulator.fmu", xr0=xr0, overwrite=overwrite,
-                              stop_time=plant_stop(spec))
-    return plant, reg
+    if sigma is None:
+        sigma = spec.experiment.sigma if spec.experiment is not None and spec.experiment.sigma is not None \
+            else default_spec().experiment.sigma
+    x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
+    stop = len(sigma) * spec.sampling_time
+    targets = {name: out_dir / name for name in ("plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp")}
+    if not overwrite:
+        existing = [str(p) for p in targets.values() if p.exists()]
+        if existing:
+            raise SwregError(f"{', '.join(existing)} exist(s) already; not overwriting (use --force)")
+    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite)
+    reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop)
+    switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,
+                                    overwrite=overwrite)
+    ssp = write_ssp(targets["system.ssp"], plant, reg, switching, spec.m, spec.p, x0, xg0, xr0, stop,
+                    spec.sampling_time, overwrite=overwrite)
+    return {"plant.fmu": plant, "regulator.fmu": reg, "switching.fmu": switching, "system.ssp": ssp}
 
 
 def plant_stop(spec):
@@ -148,8 +168,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     with tempfile.TemporaryDirectory(prefix=".swreg-", dir=out_dir) as tmp:
         tmp = Path(tmp)
         design.save(tmp / "design.json")
-        plant, reg = export_fmus(design, spec, tmp, x0, xg0, xr0)
-        results = cosimulate(plant, reg, sigma, progress=progress)
+        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma)
+        results = cosimulate(built["plant.fmu"], built["regulator.fmu"], sigma, progress=progress)
         deviation = results.max_abs_difference(reference)
         results.to_csv(tmp / "results.csv")
         plot_error(results, tmp / "error.png",

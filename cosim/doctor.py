@@ -1,0 +1,66 @@
+"""What a non-Python FMI host needs to run swreg's (pythonfmu) FMUs.
+
+pythonfmu FMUs run Python inside the host: their binary expects the Python C
+API to be loaded already and starts an interpreter that must find its
+standard library and numpy.  :func:`host_environment` computes, for the
+Python running swreg, the environment lines that make a C program or a
+Modelica/FMI tool able to load the FMUs.
+"""
+
+import os
+import sys
+import sysconfig
+from pathlib import Path
+
+__all__ = ["host_environment", "doctor_report"]
+
+
+def _libpython():
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        if name and name.endswith((".so", ".dylib")) or (name and ".so." in name):
+            path = Path(libdir) / name
+            if path.is_file():
+                return path
+    return None
+
+
+def host_environment():
+    """The variables to set for a non-Python host, and the problems found.
+
+    Returns
+    -------
+    env : dict
+        ``LD_PRELOAD`` (the shared libpython), ``PYTHONHOME`` (the base
+        interpreter prefix) and ``PYTHONPATH`` (where numpy is installed).
+    problems : list of str
+    """
+    problems = []
+    env = {}
+    lib = _libpython()
+    if lib is None:
+        problems.append("this Python has no shared libpython (it was built without --enable-shared); a non-Python "
+                        "host cannot load pythonfmu FMUs with it: use a Python built with --enable-shared")
+    else:
+        env["LD_PRELOAD"] = str(lib)
+    env["PYTHONHOME"] = sys.base_prefix
+    try:
+        import numpy
+
+        env["PYTHONPATH"] = str(Path(numpy.__file__).resolve().parents[1])
+    except ImportError:
+        problems.append("numpy is not installed for this Python; the FMUs need it")
+    return env, problems
+
+
+def doctor_report():
+    """Text for ``swreg doctor``: the lines to set, and any problem."""
+    env, problems = host_environment()
+    lines = [f"# Python {sys.version.split()[0]} at {sys.executable}",
+             "# Set these in the environment that starts a non-Python FMI host (C program, Modelica tool)",
+             "# before it loads plant.fmu / regulator.fmu / switching.fmu:"]
+    lines += [f"export {k}={v}" for k, v in env.items()]
+    lines += [f"# problem: {p}" for p in problems]
+    if os.name != "posix":
+        lines.append("# note: on Windows put the folder of python3X.dll on PATH instead of LD_PRELOAD")
+    return "\n".join(lines), not problems

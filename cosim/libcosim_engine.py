@@ -1,0 +1,164 @@
+"""Running swreg's FMUs in OSP libcosim (libcosimpy), an engine with its own C++ FMI loader.
+
+libcosim's fixed-step algorithm reads every output right after a step and
+transfers it before the next one; the value an output has at ``t_k`` is read
+while the FMU's inputs still hold the values of step ``k-1``.  For swreg's
+FMUs, whose outputs use the current ``sigma`` (the paper's semantics), this
+means: at a switching instant ``k`` the regulator's ``u(k)`` reaches the plant
+computed with the previous mode, ``u(k) = L_σ(k-1) x_r(k) + K_σ(k-1) e(k-1)``,
+and the plant's ``e(k)`` with ``C_σ(k-1)``, ``Eg_σ(k-1)``; the new ``σ(k)``
+arrives in the same transfer and governs the step from ``t_k``.  Between
+switches both engines agree exactly.  :func:`libcosim_transfer_model` is a
+plain numpy model of that transfer, used to check libcosim.
+
+libcosimpy is an optional dependency (``pip install "swreg[interop]"``).
+"""
+
+import numpy as np
+
+from plant_fmu.exceptions import SimulationError
+from plant_fmu.spec import parse_sigma
+
+from .results import Results
+
+__all__ = ["libcosim_transfer_model", "run_ssp_libcosim", "run_fmus_libcosim", "libcosim_available"]
+
+
+def libcosim_available():
+    """True when libcosimpy can be imported."""
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _require():
+    if not libcosim_available():
+        raise SimulationError("the libcosim engine needs libcosimpy: pip install 'swreg[interop]'")
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)  # libcosim's default prints every FMI call
+
+
+def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None):
+    """Numpy model of the closed loop as libcosim's transfer computes it (see the module docstring).
+
+    Returns
+    -------
+    Results
+        Rows ``t_k = k T_s``, ``k = 0 .. K-1``, with the values libcosim's observer records.
+    """
+    sigma = parse_sigma(list(np.asarray(sigma).tolist()), spec.n_modes)
+    x, xg, xr = spec.initial_state(x0, xg0, xr0, nr=design.nr)
+    K = sigma.shape[0]
+    p, m = spec.p, spec.m
+    e_out, y_out, r_out, u_out = np.empty((K, p)), np.empty((K, p)), np.empty((K, p)), np.empty((K, m))
+    s_prev = int(sigma[0]) - 1  # the initialization transfers sigma(0) before the first read
+    mo = spec.modes[s_prev]
+    e_in = mo.Eg @ xg - mo.C @ x
+    for k in range(K):
+        mo_prev = spec.modes[s_prev]
+        y, r = mo_prev.C @ x, mo_prev.Eg @ xg
+        e = r - y
+        u = design.L[s_prev] @ xr + design.K[s_prev] @ (e if k == 0 else e_in)
+        e_out[k], y_out[k], r_out[k], u_out[k] = e, y, r, u
+        i = int(sigma[k]) - 1
+        mo = spec.modes[i]
+        x, xg, xr = mo.A @ x + mo.B @ u + mo.D @ xg, mo.Ag @ xg, design.N[i] @ xr + design.M[i] @ e
+        s_prev, e_in = i, e
+    return Results(time=spec.sampling_time * np.arange(K), sigma=sigma.copy(), e=e_out, y=y_out, r=r_out, u=u_out)
+
+
+def _collect(ex, samples, step_ns, p, m):
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimObserver import CosimObserver
+
+    obs = CosimObserver.create_time_series(buffer_size=samples + 8)
+    ex.add_observer(obs)
+    idx = {name: ex.slave_index_from_instance_name(name) for name in ("plant", "regulator", "switching")}
+    refs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in idx.items()}
+    series = [("plant", f"{v}[{j + 1}]", CosimVariableType.REAL) for v in ("e", "y", "r") for j in range(p)]
+    series += [("regulator", f"u[{j + 1}]", CosimVariableType.REAL) for j in range(m)]
+    series += [("switching", "sigma", CosimVariableType.INTEGER)]
+    for slave, var, typ in series:
+        obs.start_time_series(idx[slave], refs[slave][var], typ)
+    ex.step(samples)  # the series records the values at t_k before step k: K steps give t_0 .. t_{K-1}
+    cols = []
+    for slave, var, typ in series:
+        getter = obs.time_series_integer_samples if typ == CosimVariableType.INTEGER else \
+            obs.time_series_real_samples
+        # ask for one more than needed: libcosimpy returns at most sample_count - 1 samples
+        times, steps, values = getter(idx[slave], refs[slave][var], from_step=0, sample_count=samples + 1)
+        times, steps, values = times[:samples], steps[:samples], values[:samples]
+        if len(values) != samples or list(steps) != list(range(samples)):
+            raise SimulationError(f"libcosim returned {len(values)} samples of {slave}.{var}; expected {samples}")
+        cols.append(np.array(values, dtype=float))
+        time = np.array(times, dtype=float) * 1e-9
+    data = np.column_stack(cols)
+    return Results(time=time, sigma=data[:, -1].astype(int), e=data[:, :p], y=data[:, p:2 * p],
+                   r=data[:, 2 * p:3 * p], u=data[:, 3 * p:3 * p + m])
+
+
+def run_ssp_libcosim(ssp_path, samples, p, m, step=None):
+    """Run ``system.ssp`` in libcosim for ``samples`` samples (``t_0 .. t_{K-1}``).
+
+    Parameters
+    ----------
+    ssp_path : path
+        An SSP written by swreg (components ``switching``, ``plant``, ``regulator``).
+    samples : int
+    p, m : int
+        Error components and plant inputs.
+    step : float, optional
+        Step size in seconds; the SSP's default experiment annotation otherwise.
+    """
+    _require()
+    from libcosimpy.CosimExecution import CosimExecution
+
+    step_ns = None if step is None else int(round(step * 1e9))
+    ex = CosimExecution.from_ssp_file(str(ssp_path), step_ns) if step_ns else \
+        CosimExecution.from_ssp_file(str(ssp_path))
+    return _collect(ex, samples, step_ns, p, m)
+
+
+def _connect_integer(ex, out_slave, out_ref, in_slave, in_ref):
+    try:
+        status = ex.connect_integer_variables(out_slave, out_ref, in_slave, in_ref)
+    except AttributeError:
+        # libcosimpy 0.0.6: connect_integer_variables calls a private wrapper by a wrong name
+        # (__connect_integer_variables instead of __connect_int_variables); call the wrapper itself
+        status = ex._CosimExecution__connect_int_variables(ex._CosimExecution__ptr, out_slave, out_ref, in_slave,
+                                                             in_ref)
+    if status not in (0, None):
+        raise SimulationError(f"libcosim could not connect integer variables ({status})")
+
+
+def run_fmus_libcosim(plant_fmu, regulator_fmu, switching_fmu, samples, step, p, m, x0=None, xg0=None, xr0=None):
+    """Wire the three FMUs one by one in libcosim (no SSP) and run ``samples`` samples."""
+    _require()
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    step_ns = int(round(step * 1e9))
+    ex = CosimExecution.from_step_size(step_ns)
+    idx = {}
+    for name, path in (("switching", switching_fmu), ("plant", plant_fmu), ("regulator", regulator_fmu)):
+        idx[name] = ex.add_local_slave(CosimLocalSlave(fmu_path=str(path), instance_name=name))
+    refs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in idx.items()}
+
+    def connect_real(a, av, b, bv):
+        ex.connect_real_variables(idx[a], refs[a][av], idx[b], refs[b][bv])
+
+    for target in ("plant", "regulator"):
+        _connect_integer(ex, idx["switching"], refs["switching"]["sigma"], idx[target], refs[target]["sigma"])
+    for j in range(1, p + 1):
+        connect_real("plant", f"e[{j}]", "regulator", f"e[{j}]")
+    for j in range(1, m + 1):
+        connect_real("regulator", f"u[{j}]", "plant", f"u[{j}]")
+    for slave, prefix, values in (("plant", "x0", x0), ("plant", "xg0", xg0), ("regulator", "xr0", xr0)):
+        if values is None:
+            continue
+        for j, v in enumerate(np.asarray(values, dtype=float)):
+            ex.real_initial_value(idx[slave], refs[slave][f"{prefix}[{j + 1}]"], float(v))
+    return _collect(ex, samples, step_ns, p, m)
