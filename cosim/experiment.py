@@ -109,7 +109,7 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
     if not overwrite:
         existing = [str(p) for p in targets.values() if p.exists()]
         if existing:
-            raise SwregError(f"{', '.join(existing)} exist(s) already; not overwriting (use --force)")
+            raise SwregError("; ".join(f"{p} exists already" for p in existing) + "; not overwriting (use --force)")
     plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite)
     reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop)
     switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,

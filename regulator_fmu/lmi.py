@@ -204,7 +204,7 @@ def _shrink(A, B, F, P, alpha, safety=0.98):
     return float(min(1.0, np.sqrt(1.0 / mu)) * safety)
 
 
-def _best_alpha(lmi, lo, hi=1.0 - 1e-6, tol=2e-3):
+def _best_alpha(lmi, lo, hi=1.0 - 1e-6, tol=5e-3):
     """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
     if lmi.solve(hi) is None:
         return None

@@ -217,7 +217,10 @@ class SolvabilityReport:
         }
 
 
-def check_solvability(spec, feedback_options=None, observer_options=None):
+INTERNAL_AUTO_MAX_DIM = 30
+
+
+def check_solvability(spec, feedback_options=None, observer_options=None, internal="auto"):
     """Check every condition of the regulator problem with quadratic stability.
 
     Parameters
@@ -225,6 +228,10 @@ def check_solvability(spec, feedback_options=None, observer_options=None):
     spec : SwitchingSystem
     feedback_options, observer_options : LMIOptions, optional
         Options of the state-feedback and output-injection LMIs.
+    internal : {"auto", True, False}
+        Whether to solve the LMI of condition (ii), which is reported but not
+        required: ``"auto"`` solves it when ``dim V*_R ∩ P <= 30`` (it costs as
+        much as the gain LMIs on large systems).
 
     Returns
     -------
@@ -248,7 +255,15 @@ def check_solvability(spec, feedback_options=None, observer_options=None):
     ))
 
     R = sp.intersection(V_R, P)
-    if sp.dim(R) == 0:
+    if internal not in ("auto", True, False):
+        raise ValueError(f"internal must be 'auto', True or False; got {internal!r}")
+    if internal is False or (internal == "auto" and sp.dim(R) > INTERNAL_AUTO_MAX_DIM):
+        conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
+                               f"not computed: dim V*_R ∩ P = {sp.dim(R)}"
+                               + (f" > {INTERNAL_AUTO_MAX_DIM}" if internal == "auto" else "")
+                               + " (informative only; check_solvability(..., internal=True) computes it)",
+                               required=False))
+    elif sp.dim(R) == 0:
         conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
                                "V*_R ∩ P = {0}: no internal dynamics"))
     else:
