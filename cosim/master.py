@@ -79,6 +79,17 @@ class FMUInstance:
         self._instantiated = True
         return self
 
+    def initialize(self, start_time=0.0, parameters=None):
+        """Set up the experiment, set Real ``parameters`` (name -> value) and leave initialization mode."""
+        self.fmu.setupExperiment(startTime=start_time)
+        self.fmu.enterInitializationMode()
+        if parameters:
+            names = list(parameters)
+            self.fmu.setReal(self.refs(names), [float(parameters[n]) for n in names])
+        self.fmu.exitInitializationMode()
+        self._initialized = True
+        return self
+
     def refs(self, names):
         missing = [n for n in names if n not in self.vr]
         if missing:
@@ -141,16 +152,17 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _set_params(inst, prefix, values):
+def _params(inst, prefix, values):
+    """``{prefix[1]: v1, ...}`` checked against the FMU's parameter count; empty when ``values`` is None."""
     if values is None:
-        return
+        return {}
     values = np.asarray(values, dtype=float).ravel()
     count = inst.count(prefix)
     if values.shape[0] != count:
         raise SimulationError(f"{prefix} has {values.shape[0]} entries; {inst.path.name} expects {count}")
     if not np.all(np.isfinite(values)):
         raise SimulationError(f"{prefix} has a non-finite entry")
-    inst.fmu.setReal(inst.refs([f"{prefix}[{j + 1}]" for j in range(count)]), values.tolist())
+    return {f"{prefix}[{j + 1}]": v for j, v in enumerate(values)}
 
 
 def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=0.0, step=None,
@@ -208,15 +220,8 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         if reg.count("e") != p or reg.count("u") != m:
             raise SimulationError(f"interface mismatch: the plant has {p} errors and {m} inputs, the regulator "
                                   f"takes {reg.count('e')} errors and gives {reg.count('u')} inputs")
-        for inst in instances:
-            inst.fmu.setupExperiment(startTime=t0)
-            inst.fmu.enterInitializationMode()
-        _set_params(plant, "x0", x0)
-        _set_params(plant, "xg0", xg0)
-        _set_params(reg, "xr0", xr0)
-        for inst in instances:
-            inst.fmu.exitInitializationMode()
-            inst._initialized = True
+        plant.initialize(t0, {**_params(plant, "x0", x0), **_params(plant, "xg0", xg0)})
+        reg.initialize(t0, _params(reg, "xr0", xr0))
         ts = [inst.fmu.getReal(inst.refs(["Ts"]))[0] if "Ts" in inst.vr else None for inst in instances]
         if ts[0] is not None and ts[1] is not None and abs(ts[0] - ts[1]) > 1e-12 * max(1.0, ts[0]):
             raise SimulationError(f"sampling times differ: plant Ts = {ts[0]!r} s, regulator Ts = {ts[1]!r} s")

@@ -21,7 +21,7 @@ is).  The experiment block holds ``samples``, ``time_span_s``, ``sigma``
 import copy
 import json
 import numbers
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 

@@ -78,13 +78,9 @@ def test_cosimulation_random_signal_and_states(fmus, example_spec, example_desig
 
 def test_multi_sample_step_holds_inputs(fmus, example_spec):
     """One doStep of 3 Ts = three samples with u and sigma held."""
-    inst = FMUInstance(fmus[0], "p").open()
+    inst = FMUInstance(fmus[0], "p").open().initialize()
     try:
         f = inst.fmu
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.exitInitializationMode()
-        inst._initialized = True
         u = [0.3, -0.2, 0.1]
         f.setReal(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
         f.setInteger(inst.refs(["sigma"]), [2])
@@ -100,12 +96,7 @@ def test_multi_sample_step_holds_inputs(fmus, example_spec):
 
 
 def _initialized(path, name="x"):
-    inst = FMUInstance(path, name).open()
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.fmu.enterInitializationMode()
-    inst.fmu.exitInitializationMode()
-    inst._initialized = True
-    return inst
+    return FMUInstance(path, name).open().initialize()
 
 
 @pytest.mark.parametrize("which", [0, 1])
@@ -224,16 +215,13 @@ def test_two_plants_two_regulators_in_one_process(tmp_path, example_spec, exampl
     insts = []
     try:
         for _, _, plant, reg, x0, _ in runs:
-            r, p = _initialized(reg, f"r{len(insts)}"), FMUInstance(plant, f"p{len(insts)}").open()
-            p.fmu.setupExperiment(startTime=0.0)
-            p.fmu.enterInitializationMode()
-            p.fmu.setReal(p.refs([f"x0[{j + 1}]" for j in range(len(x0))]), x0.tolist())
-            p.fmu.exitInitializationMode()
-            p._initialized = True
+            r = _initialized(reg, f"r{len(insts)}")
+            p = FMUInstance(plant, f"p{len(insts)}").open().initialize(
+                0.0, {f"x0[{j + 1}]": v for j, v in enumerate(x0)})
             insts.append((p, r))
         outs = [[] for _ in runs]
         for k in range(40):
-            for idx, ((spec, design, _, _, _, sigma), (p, r)) in enumerate(zip(runs, insts)):
+            for idx, ((spec, _, _, _, _, sigma), (p, r)) in enumerate(zip(runs, insts)):
                 s = [int(sigma[k])]
                 p.fmu.setInteger(p.refs(["sigma"]), s)
                 r.fmu.setInteger(r.refs(["sigma"]), s)

@@ -30,13 +30,9 @@ def test_switching_fmu(tmp_path):
 
     path = build_switching_fmu({"schedule": [[0, 2], [3, 1]], "samples": 5}, 0.1, tmp_path / "switching.fmu", 2)
     assert validate_fmu(str(path)) == []
-    inst = FMUInstance(path, "sw").open()
+    inst = FMUInstance(path, "sw").open().initialize()
     try:
         f = inst.fmu
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.exitInitializationMode()
-        inst._initialized = True
         seen = []
         for k in range(7):
             seen.append(f.getInteger(inst.refs(["sigma"]))[0])
