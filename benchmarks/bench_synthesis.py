@@ -62,10 +62,10 @@ def run(case, timeout):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--max-seconds", type=float, default=900, help="time limit per case")
+    ap.add_argument("--max-seconds", type=float, default=600, help="time limit per case")
     args = ap.parse_args()
     cases = [{"kind": "example", "repeat": 3, "label": "worked example (n=6, m=3, p=2, ng=4, 2 modes)"}]
-    for n, modes in ((6, 2), (12, 2), (12, 4), (12, 8), (24, 2), (24, 8), (40, 2), (60, 2), (60, 4), (60, 8)):
+    for n, modes in ((6, 2), (12, 2), (12, 4), (12, 8), (24, 2), (24, 4), (24, 8), (40, 2), (60, 2)):
         cases.append({"kind": "random", "n": n, "m": 3, "p": 2, "modes": modes, "repeat": 0,
                       "label": f"random ramps n={n}, m=3, p=2, ng=4, {modes} modes"})
     print(f"python {sys.version.split()[0]}, one subprocess per case, limit {args.max_seconds:g} s each")
