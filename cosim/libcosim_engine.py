@@ -41,8 +41,16 @@ def _require():
     log_output_level(CosimLogLevel.WARNING)  # libcosim's default prints every FMI call
 
 
-def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None):
+def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None, zero_start=False):
     """Numpy model of the closed loop as libcosim's transfer computes it (see the module docstring).
+
+    Parameters
+    ----------
+    zero_start : bool
+        Model an engine whose connections start at zero (fmpy's SSP engine):
+        on the first step the plant gets ``u = 0`` and the regulator ``e = 0``
+        (both in mode ``sigma(0)``, through ``sigma_when_unset``); afterwards
+        it transfers like libcosim.
 
     Returns
     -------
@@ -65,7 +73,8 @@ def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None):
         e_out[k], y_out[k], r_out[k], u_out[k] = e, y, r, u
         i = int(sigma[k]) - 1
         mo = spec.modes[i]
-        x, xg, xr = mo.A @ x + mo.B @ u + mo.D @ xg, mo.Ag @ xg, design.N[i] @ xr + design.M[i] @ e
+        u_in, e_reg = (np.zeros(m), np.zeros(p)) if zero_start and k == 0 else (u, e)
+        x, xg, xr = mo.A @ x + mo.B @ u_in + mo.D @ xg, mo.Ag @ xg, design.N[i] @ xr + design.M[i] @ e_reg
         s_prev, e_in = i, e
     return Results(time=spec.sampling_time * np.arange(K), sigma=sigma.copy(), e=e_out, y=y_out, r=r_out, u=u_out)
 

@@ -16,7 +16,7 @@ from xml.etree import ElementTree as ET
 
 from plant_fmu.exceptions import FMUError
 
-__all__ = ["write_ssp", "SSD_NS"]
+__all__ = ["write_ssp", "SSD_NS", "fmpy_parameter_set"]
 
 SSD_NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -126,3 +126,18 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
         if os.path.exists(tmp):
             os.remove(tmp)
     return dest
+
+
+def fmpy_parameter_set(mode):
+    """A parameter set for ``fmpy.ssp.simulation.simulate_ssp`` that sets ``sigma_when_unset = mode``.
+
+    fmpy's SSP engine starts every connection at zero and moves values only
+    after a step, so on its first step the plant and the regulator get
+    ``sigma = 0`` (and the regulator ``e = 0``).  With this parameter set they
+    use ``mode`` (the first mode of the switching signal) while ``sigma`` is
+    0; the fault semantics stay as they are for every other engine.
+    """
+    from types import SimpleNamespace
+
+    return SimpleNamespace(parameters=[SimpleNamespace(name=f"{c}.sigma_when_unset", value=int(mode))
+                                       for c in ("plant", "regulator")])

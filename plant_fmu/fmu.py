@@ -46,7 +46,8 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False):
     -----
     Variables: inputs ``u[1..m]`` (Real), ``sigma`` (Integer, discrete);
     outputs ``e[1..p]``, ``y[1..p]``, ``r[1..p]``; parameters ``x0[1..n]``,
-    ``xg0[1..ng]``; calculated parameter ``Ts``.  Every output depends on
+    ``xg0[1..ng]``, ``sigma_when_unset`` (Integer, default 0: a ``sigma`` of 0 is
+    an error; a mode: used while ``sigma`` is 0); calculated parameter ``Ts``.  Every output depends on
     ``sigma`` directly (the output at ``t_k`` uses ``sigma(k)``) and on no
     ``u`` (no feedthrough).
     """
@@ -61,8 +62,8 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False):
     outputs, initial = {}, {}
     for j in range(1, p + 1):
         outputs[f"e[{j}]"] = outputs[f"y[{j}]"] = outputs[f"r[{j}]"] = ["sigma"]
-        initial[f"e[{j}]"] = ["sigma"] + xs + xgs
-        initial[f"y[{j}]"] = ["sigma"] + xs
-        initial[f"r[{j}]"] = ["sigma"] + xgs
+        initial[f"e[{j}]"] = ["sigma", "sigma_when_unset"] + xs + xgs
+        initial[f"y[{j}]"] = ["sigma", "sigma_when_unset"] + xs
+        initial[f"r[{j}]"] = ["sigma", "sigma_when_unset"] + xgs
     initial["Ts"] = []
     return build_fmu(SLAVE, data, DATA_NAME, dest, outputs, initial, overwrite)

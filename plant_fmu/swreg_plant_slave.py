@@ -11,6 +11,8 @@ point ``t_k`` are those of sample ``k``.  ``doStep(t, h)`` with ``h = k Ts``
 advances ``k`` samples with ``u`` and ``sigma`` held.  A step that is not a
 positive multiple of ``Ts``, a ``sigma`` outside ``1..N`` or a non-finite
 input is logged as an error and the step is refused (status fmi2Discard).
+The parameter ``sigma_when_unset`` (default 0: off) names a mode to use while
+``sigma`` is 0, for engines that start every connection at zero.
 """
 
 import json
@@ -45,6 +47,7 @@ class SwregPlant(Fmi2Slave):
         self.xg = self.xg0.copy()
         self.u = np.zeros(self.m)
         self.sigma = 1
+        self.sigma_when_unset = 0
         self.samples = 0
         self._warned_sigma = None
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=float(data["stop_time"]),
@@ -59,6 +62,12 @@ class SwregPlant(Fmi2Slave):
             "sigma", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete, start=1,
             description=f"active mode 1..{self.n_modes} (switching signal)",
             getter=lambda: int(self.sigma), setter=self._set_sigma))
+        self.register_variable(Integer(
+            "sigma_when_unset", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            initial=Fmi2Initial.exact, start=0,
+            description="mode to use while sigma is 0, for engines that start their connections at zero "
+                        "(e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error",
+            getter=lambda: int(self.sigma_when_unset), setter=self._set_sigma_when_unset))
         for name, what, fn in (("e", "error (reference minus output)", self._error),
                                ("y", "regulated output C x", self._output),
                                ("r", "reference Eg xg", self._reference)):
@@ -89,6 +98,15 @@ class SwregPlant(Fmi2Slave):
     def _set_sigma(self, v):
         self.sigma = int(v)
 
+    def _set_sigma_when_unset(self, v):
+        self.sigma_when_unset = int(v)
+
+    def _active(self):
+        """The mode in force: sigma, or sigma_when_unset while sigma is 0 (when that is enabled)."""
+        if self.sigma == 0 and 1 <= self.sigma_when_unset <= self.n_modes:
+            return self.sigma_when_unset
+        return self.sigma
+
     def _set_vec(self, vec, j, v):
         vec[j] = float(v)
         # parameters set before initialization define the initial state
@@ -98,8 +116,9 @@ class SwregPlant(Fmi2Slave):
 
     # --- outputs at the current sample ----------------------------------------------------------
     def _mode(self):
-        if 1 <= self.sigma <= self.n_modes:
-            return self.modes[self.sigma - 1]
+        active = self._active()
+        if 1 <= active <= self.n_modes:
+            return self.modes[active - 1]
         if self._warned_sigma != self.sigma:
             self._warned_sigma = self.sigma
             self.log(f"sigma = {self.sigma} is outside the modes 1..{self.n_modes}; outputs are NaN",
@@ -134,12 +153,13 @@ class SwregPlant(Fmi2Slave):
         if not (math.isfinite(k) and steps >= 1 and abs(k - steps) <= 1e-9 * max(1.0, k)):
             return self._refuse(f"step size {step_size!r} s is not a positive multiple of the sampling time "
                                 f"Ts = {self.Ts!r} s; step refused")
-        if not 1 <= self.sigma <= self.n_modes:
+        active = self._active()
+        if not 1 <= active <= self.n_modes:
             return self._refuse(f"sigma = {self.sigma} is outside the modes 1..{self.n_modes}; step refused")
         if not np.all(np.isfinite(self.u)):
             bad = [f"u[{j + 1}] = {self.u[j]}" for j in range(self.m) if not math.isfinite(self.u[j])]
             return self._refuse(f"non-finite input {', '.join(bad)}; step refused")
-        md = self.modes[self.sigma - 1]
+        md = self.modes[active - 1]
         A, B, D, Ag = md["A"], md["B"], md["D"], md["Ag"]
         x, xg, u = self.x, self.xg, self.u
         for _ in range(steps):
@@ -150,6 +170,7 @@ class SwregPlant(Fmi2Slave):
 
     def _get_fmu_state(self):
         return {"x": self.x.tolist(), "xg": self.xg.tolist(), "u": self.u.tolist(), "sigma": int(self.sigma),
+                "sigma_when_unset": int(self.sigma_when_unset),
                 "x0": self.x0.tolist(), "xg0": self.xg0.tolist(), "samples": int(self.samples)}
 
     def _set_fmu_state(self, state):
@@ -157,6 +178,7 @@ class SwregPlant(Fmi2Slave):
         self.xg = np.array(state["xg"], dtype=float)
         self.u = np.array(state["u"], dtype=float)
         self.sigma = int(state["sigma"])
+        self.sigma_when_unset = int(state["sigma_when_unset"])
         self.x0 = np.array(state["x0"], dtype=float)
         self.xg0 = np.array(state["xg0"], dtype=float)
         self.samples = int(state["samples"])

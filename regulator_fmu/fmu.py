@@ -42,8 +42,8 @@ def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None)
     Notes
     -----
     Variables: inputs ``e[1..p]`` (Real), ``sigma`` (Integer, discrete);
-    outputs ``u[1..m]``; parameters ``xr0[1..nr]``; calculated parameter
-    ``Ts``.  ``u`` depends directly on ``sigma`` and, where some ``K_i`` is
+    outputs ``u[1..m]``; parameters ``xr0[1..nr]``, ``sigma_when_unset`` (as in
+    the plant FMU); calculated parameter ``Ts``.  ``u`` depends directly on ``sigma`` and, where some ``K_i`` is
     nonzero, on ``e``.
     """
     data = regulator_fmu_data(design, xr0, stop_time)
@@ -51,6 +51,6 @@ def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None)
     es = [f"e[{j + 1}]" for j in range(design.p)] if feedthrough else []
     xrs = [f"xr0[{j + 1}]" for j in range(design.nr)]
     outputs = {f"u[{j + 1}]": ["sigma"] + es for j in range(design.m)}
-    initial = {f"u[{j + 1}]": ["sigma"] + es + xrs for j in range(design.m)}
+    initial = {f"u[{j + 1}]": ["sigma", "sigma_when_unset"] + es + xrs for j in range(design.m)}
     initial["Ts"] = []
     return build_fmu(SLAVE, data, DATA_NAME, dest, outputs, initial, overwrite)

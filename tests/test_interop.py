@@ -117,9 +117,9 @@ def test_libcosim_one_by_one_with_initial_states(tmp_path, example_spec, example
     assert got.max_abs_difference(model) < 1e-12
 
 
-def test_fmpy_ssp_engine_feeds_sigma_zero_first(exported, monkeypatch):
-    """fmpy's simulate_ssp starts every connector at 0 and transfers values only after a step, so the
-    plant's first step gets sigma = 0, which it refuses (issue 3's fault semantics).  Recorded here."""
+def test_fmpy_ssp_engine_needs_sigma_when_unset(exported, monkeypatch):
+    """fmpy's simulate_ssp starts every connection at 0 and transfers values only after a step, so the
+    plant's first step gets sigma = 0: refused by default (issue 3's fault semantics)."""
     import fmpy.ssp.simulation as fs
 
     calls = []
@@ -132,8 +132,26 @@ def test_fmpy_ssp_engine_feeds_sigma_zero_first(exported, monkeypatch):
     monkeypatch.setattr(fs, "set_value", recording)
     with pytest.raises(Exception, match="fmi2DoStep failed with status 2"):
         fs.simulate_ssp(str(exported["system.ssp"]), stop_time=10.0, step_size=0.1)
-    plant_sigma = [v for c, n, v in calls if c == "plant" and n == "sigma"]
-    assert plant_sigma == [0.0]  # the one step it tried, with the zero-initialized connector
+    assert [v for c, n, v in calls if c == "plant" and n == "sigma"] == [0.0]
+
+
+def test_fmpy_ssp_engine_runs_the_experiment(exported, example_spec, example_design):
+    """With sigma_when_unset = sigma(0), fmpy's SSP engine runs system.ssp; its rows (values after the
+    step at t_k, i.e. at t_{k+1}) equal a numpy model of its transfer to 1e-12."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from cosim.libcosim_engine import libcosim_transfer_model
+    from cosim.ssp import fmpy_parameter_set
+
+    sigma = example_spec.experiment.sigma
+    rows = simulate_ssp(str(exported["system.ssp"]), stop_time=10.0, step_size=0.1,
+                        parameter_set=fmpy_parameter_set(int(sigma[0])))
+    e = np.column_stack([rows["plant.e[1]"], rows["plant.e[2]"]])
+    model = libcosim_transfer_model(example_spec, example_design, np.append(sigma, sigma[-1]), zero_start=True)
+    K = len(sigma)
+    np.testing.assert_allclose(e[:K], model.e[1:K + 1], rtol=0, atol=1e-12)
+    assert list(rows["switching.sigma"][:K - 1]) == list(sigma[1:])
+    assert np.abs(e[K - 1]).max() < 1e-5  # it regulates, one measurement late at the start
 
 
 def test_doctor_lines():
