@@ -5,7 +5,7 @@ and its time are its own.  Times exclude imports; "first" is the first
 synthesis in the process (cvxpy compiles its problems then), "warm" the
 median of three more.
 
-Usage: python benchmarks/bench_synthesis.py [--max-seconds S]
+Usage: python benchmarks/bench_synthesis.py [--max-seconds S] [--max-n N]
 """
 
 import argparse
@@ -63,6 +63,7 @@ def run(case, timeout):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--max-seconds", type=float, default=600, help="time limit per case")
+    ap.add_argument("--max-n", type=int, default=60, help="skip random systems with more plant states")
     args = ap.parse_args()
     cases = [{"kind": "example", "repeat": 3, "label": "worked example (n=6, m=3, p=2, ng=4, 2 modes)"}]
     for n, modes in ((6, 2), (12, 2), (12, 4), (12, 8), (24, 2), (24, 4), (24, 8), (40, 2), (60, 2)):
@@ -71,6 +72,8 @@ def main():
     print(f"python {sys.version.split()[0]}, one subprocess per case, limit {args.max_seconds:g} s each")
     print(f"{'case':<48} {'first [s]':>10} {'warm [s]':>9} {'verify [s]':>10} {'peak RSS [MB]':>14}  certified")
     for case in cases:
+        if case.get("n", 0) > args.max_n:
+            continue
         res = run(case, args.max_seconds)
         if "error" in res:
             print(f"{case['label']:<48} {'-':>10} {'-':>9} {'-':>10} {'-':>14}  {res['error']}")
