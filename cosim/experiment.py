@@ -110,18 +110,13 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
         existing = [str(p) for p in targets.values() if p.exists()]
         if existing:
             raise SwregError("; ".join(f"{p} exists already" for p in existing) + "; not overwriting (use --force)")
-    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite)
+    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite, stop_time=stop)
     reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop)
     switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,
                                     overwrite=overwrite)
     ssp = write_ssp(targets["system.ssp"], plant, reg, switching, spec.m, spec.p, x0, xg0, xr0, stop,
                     spec.sampling_time, overwrite=overwrite)
     return {"plant.fmu": plant, "regulator.fmu": reg, "switching.fmu": switching, "system.ssp": ssp}
-
-
-def plant_stop(spec):
-    ex = spec.experiment
-    return (ex.samples if ex is not None and ex.samples else 100) * spec.sampling_time
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,

@@ -11,22 +11,21 @@ SLAVE = Path(__file__).with_name("swreg_plant_slave.py")
 DATA_NAME = "swreg_plant_data.json"
 
 
-def _stop_time(spec, samples=None):
-    if samples is None:
-        ex = spec.experiment
-        samples = ex.samples if ex is not None and ex.samples else 100
-    return samples * spec.sampling_time
+def _stop_time(spec):
+    ex = spec.experiment
+    return (ex.samples if ex is not None and ex.samples else 100) * spec.sampling_time
 
 
-def plant_fmu_data(spec, x0=None, xg0=None):
+def plant_fmu_data(spec, x0=None, xg0=None, stop_time=None):
     """The resource data of the plant FMU (matrices, default initial states, stop time)."""
     x0, xg0, _ = spec.initial_state(x0, xg0)
+    stop_time = _stop_time(spec) if stop_time is None else float(stop_time)
     modes = [{k: getattr(mo, k).tolist() for k in ("A", "B", "C", "Ag", "Eg", "D")} for mo in spec.modes]
     return {"format": "swreg-plant-fmu", "version": 1, "name": spec.name, "Ts": spec.sampling_time,
-            "modes": modes, "x0": x0.tolist(), "xg0": xg0.tolist(), "stop_time": _stop_time(spec)}
+            "modes": modes, "x0": x0.tolist(), "xg0": xg0.tolist(), "stop_time": stop_time}
 
 
-def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False):
+def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None):
     """Export the switching plant with its exosystem as ``plant.fmu``.
 
     Parameters
@@ -37,6 +36,8 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False):
     x0, xg0 : array_like, optional
         Default values of the parameters ``x0[..]`` and ``xg0[..]`` (the spec's
         experiment or documented defaults otherwise).
+    stop_time : float, optional
+        Stop time of the DefaultExperiment (the spec's experiment length, else 100 samples).
 
     Returns
     -------
@@ -56,7 +57,7 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False):
         x0 = as_vector(x0, "x0", size=n)
     if xg0 is not None:
         xg0 = as_vector(xg0, "xg0", size=ng)
-    data = plant_fmu_data(spec, x0, xg0)
+    data = plant_fmu_data(spec, x0, xg0, stop_time)
     xs = [f"x0[{j + 1}]" for j in range(n)]
     xgs = [f"xg0[{j + 1}]" for j in range(ng)]
     outputs, initial = {}, {}
