@@ -1,4 +1,4 @@
-"""Support for the C host in ``hosts/c/swreg_fmi_host.c``: extract the FMUs and write its config."""
+"""Support for the C host ``swreg_fmi_host.c`` (shipped in ``cosim/host/``): extract the FMUs, write its config."""
 
 import zipfile
 from pathlib import Path
@@ -9,7 +9,7 @@ from plant_fmu.exceptions import FMUError
 
 __all__ = ["write_host_config", "HOST_SOURCE"]
 
-HOST_SOURCE = Path(__file__).resolve().parents[1] / "hosts" / "c" / "swreg_fmi_host.c"
+HOST_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi_host.c"
 
 
 def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):

@@ -15,7 +15,7 @@
  *   reg_sigma VR / reg_e VR.. / reg_u VR..
  *   sigma S0 S1 ... (one mode per sample)
  * pythonfmu FMUs need libpython preloaded and PYTHONHOME/PYTHONPATH set: see `swreg doctor`.
- * Build: gcc -O2 -o swreg_fmi_host swreg_fmi_host.c -ldl
+ * Build: gcc -O2 -o swreg_fmi_host swreg_fmi_host.c -ldl  (the file ships in swreg as cosim/host/)
  */
 #include <dlfcn.h>
 #include <stdarg.h>
