@@ -7,6 +7,8 @@ import numpy as np
 
 from plant_fmu.exceptions import FMUError
 
+from .master import indexed_count
+
 __all__ = ["write_host_config", "HOST_SOURCE"]
 
 HOST_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi_host.c"
@@ -33,8 +35,7 @@ def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):
                   f"{role}_guid {md.guid}"]
         if role == "plant":
             ts = float(md.defaultExperiment.stepSize)
-    p = sum(1 for n in refs["plant"] if n.startswith("e["))
-    m = sum(1 for n in refs["plant"] if n.startswith("u["))
+    p, m = indexed_count(refs["plant"], "e"), indexed_count(refs["plant"], "u")
     try:
         lines += [f"p {p}", f"m {m}", f"ts {ts!r}",
                   f"plant_sigma {refs['plant']['sigma']}",

@@ -20,10 +20,6 @@ __all__ = ["main"]
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
 
-def _spec(path):
-    return load_spec(path)
-
-
 def _synthesis_options(args):
     from regulator_fmu.synthesis import SynthesisOptions
 
@@ -46,7 +42,7 @@ def cmd_synthesize(args, out):
     from regulator_fmu.solvability import check_solvability
     from regulator_fmu.synthesis import synthesize
 
-    spec = _spec(args.spec)
+    spec = load_spec(args.spec)
     output = Path(args.output)
     if output.exists() and not args.force:
         raise SwregError(f"{output} exists already; not overwriting it (use --force)")
@@ -61,18 +57,20 @@ def cmd_synthesize(args, out):
     return EXIT_OK
 
 
+def _spec_for(design, spec_path):
+    """The spec file given, else the spec inside the design, else the built-in example."""
+    if spec_path is not None:
+        return load_spec(spec_path)
+    return design.spec if design.spec is not None else load_spec(None)
+
+
 def _load_verify_inputs(paths):
     from regulator_fmu.design import load_design
 
-    if len(paths) == 1:
-        design = load_design(paths[0])
-        spec = design.spec if design.spec is not None else load_spec(None)
-    elif len(paths) == 2:
-        spec = load_spec(paths[0])
-        design = load_design(paths[1])
-    else:
+    if len(paths) not in (1, 2):
         raise SwregError("verify takes [SPEC] DESIGN.json")
-    return spec, design
+    design = load_design(paths[-1])
+    return _spec_for(design, paths[0] if len(paths) == 2 else None), design
 
 
 def cmd_verify(args, out):
@@ -96,10 +94,11 @@ def _simulate_libcosim(args, sigma):
 
     from .libcosim_engine import run_fmus_libcosim
 
+    from .master import indexed_count
+
     md = read_model_description(str(args.plant))
     names = [v.name for v in md.modelVariables]
-    p = sum(1 for n in names if n.startswith("e["))
-    m = sum(1 for n in names if n.startswith("u["))
+    p, m = indexed_count(names, "e"), indexed_count(names, "u")
     ts = float(md.defaultExperiment.stepSize)
     with tempfile.TemporaryDirectory() as tmp:
         sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
@@ -224,7 +223,7 @@ def parse_sigma_text(text, samples=None):
 def cmd_reproduce(args, out):
     from .experiment import reproduce
 
-    spec = _spec(args.spec)
+    spec = load_spec(args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
     result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
                        xr0=args.xr0, sigma=sigma, force=args.force)
@@ -238,10 +237,10 @@ def cmd_export(args, out):
     from .experiment import export_fmus
 
     design = load_design(args.design)
-    spec = load_spec(args.spec) if args.spec else (design.spec if design.spec is not None else load_spec(None))
-    x0, xg0, xr0 = spec.initial_state(args.x0, args.xg0, args.xr0, nr=design.nr)
+    spec = _spec_for(design, args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
-    built = export_fmus(design, spec, Path(args.out), x0, xg0, xr0, sigma=sigma, overwrite=args.force)
+    built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
+                        overwrite=args.force)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 

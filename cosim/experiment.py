@@ -66,7 +66,7 @@ class ExperimentResult:
             "solvability: " + ("solvable" if self.report.solvable else "NOT solvable"),
         ]
         for c in self.report.conditions:
-            lines.append(f"  [{'ok' if c.holds else ('FAILS' if c.required else 'info')}] {c.title}")
+            lines.append(f"  [{c.tag}] {c.title}")
         v = self.verification
         lines += [
             f"certificate: {'certified' if v.certified else 'NOT certified'} (JSR in [{v.jsr_lower:.4f}, "

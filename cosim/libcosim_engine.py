@@ -79,7 +79,7 @@ def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None, ze
     return Results(time=spec.sampling_time * np.arange(K), sigma=sigma.copy(), e=e_out, y=y_out, r=r_out, u=u_out)
 
 
-def _collect(ex, samples, step_ns, p, m):
+def _collect(ex, samples, p, m):
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimObserver import CosimObserver
 
@@ -128,7 +128,7 @@ def run_ssp_libcosim(ssp_path, samples, p, m, step=None):
     step_ns = None if step is None else int(round(step * 1e9))
     ex = CosimExecution.from_ssp_file(str(ssp_path), step_ns) if step_ns else \
         CosimExecution.from_ssp_file(str(ssp_path))
-    return _collect(ex, samples, step_ns, p, m)
+    return _collect(ex, samples, p, m)
 
 
 def _connect_integer(ex, out_slave, out_ref, in_slave, in_ref):
@@ -170,4 +170,4 @@ def run_fmus_libcosim(plant_fmu, regulator_fmu, switching_fmu, samples, step, p,
             continue
         for j, v in enumerate(np.asarray(values, dtype=float)):
             ex.real_initial_value(idx[slave], refs[slave][f"{prefix}[{j + 1}]"], float(v))
-    return _collect(ex, samples, step_ns, p, m)
+    return _collect(ex, samples, p, m)

@@ -20,9 +20,18 @@ from plant_fmu.spec import parse_sigma
 
 from .results import Results
 
-__all__ = ["cosimulate", "FMUInstance"]
+__all__ = ["cosimulate", "FMUInstance", "indexed_count"]
 
 _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+def indexed_count(names, prefix):
+    """How many of ``prefix[1]``, ``prefix[2]``, ... are among ``names`` (counting stops at the first gap)."""
+    names = set(names)
+    k = 0
+    while f"{prefix}[{k + 1}]" in names:
+        k += 1
+    return k
 
 
 @dataclass
@@ -106,10 +115,7 @@ class FMUInstance:
                                       f"expected causality {causality}")
 
     def count(self, prefix):
-        k = 0
-        while f"{prefix}[{k + 1}]" in self.vr:
-            k += 1
-        return k
+        return indexed_count(self.vr, prefix)
 
     def close(self):
         try:

@@ -10,7 +10,6 @@ copy inside the FMU.
 """
 
 import json
-import os
 import shutil
 import sys
 import tempfile
@@ -110,12 +109,5 @@ def build_fmu(slave_file, data, data_name, dest, outputs, initial_unknowns, over
                 if item.filename == "modelDescription.xml":
                     payload = _rewrite_structure(payload, outputs, initial_unknowns)
                 zout.writestr(item, payload)
-        os.replace(staged, dest) if _same_device(staged, dest) else shutil.move(str(staged), dest)
+        shutil.move(str(staged), dest)  # a rename when on the same file system
     return dest
-
-
-def _same_device(a, b):
-    try:
-        return os.stat(a).st_dev == os.stat(Path(b).parent).st_dev
-    except OSError:
-        return False

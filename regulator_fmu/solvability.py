@@ -54,6 +54,11 @@ class Condition:
     detail: str
     required: bool = True
 
+    @property
+    def tag(self):
+        """``"ok"``, ``"FAILS"`` (required and not holding) or ``"info"`` (not required, not holding)."""
+        return "ok" if self.holds else ("FAILS" if self.required else "info")
+
     def to_dict(self):
         return {"key": self.key, "title": self.title, "holds": self.holds, "required": self.required,
                 "detail": self.detail}
@@ -194,8 +199,7 @@ class SolvabilityReport:
         """A human-readable report, one line per condition."""
         lines = []
         for c in self.conditions:
-            tag = "ok" if c.holds else ("FAILS" if c.required else "info")
-            lines.append(f"[{tag}] {c.title}: {c.detail}")
+            lines.append(f"[{c.tag}] {c.title}: {c.detail}")
         for name, angle in self.comparisons.items():
             lines.append(f"       largest principal angle between {name}: {angle:.2e} degrees")
         lines.append("solvable" if self.solvable else

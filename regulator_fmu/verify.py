@@ -136,8 +136,6 @@ def jsr_lower_bound(As, depth=None, max_words=4096):
     N = len(As)
     if depth is None:
         depth = 1 if N == 1 else max(1, min(12, int(np.floor(np.log(max_words) / np.log(N)))))
-        if N == 1:
-            depth = 1
     best, word = -1.0, (1,)
     level = [((), np.eye(As[0].shape[0]))]
     for k in range(1, depth + 1):
