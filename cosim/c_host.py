@@ -7,7 +7,7 @@ import numpy as np
 
 from plant_fmu.exceptions import FMUError
 
-from .master import indexed_count
+from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, groups_of
 
 __all__ = ["write_host_config", "HOST_SOURCE"]
 
@@ -35,18 +35,19 @@ def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):
                   f"{role}_guid {md.guid}"]
         if role == "plant":
             ts = float(md.defaultExperiment.stepSize)
-    p, m = indexed_count(refs["plant"], "e"), indexed_count(refs["plant"], "u")
-    try:
-        lines += [f"p {p}", f"m {m}", f"ts {ts!r}",
-                  f"plant_sigma {refs['plant']['sigma']}",
-                  "plant_e " + " ".join(str(refs["plant"][f"e[{j}]"]) for j in range(1, p + 1)),
-                  "plant_u " + " ".join(str(refs["plant"][f"u[{j}]"]) for j in range(1, m + 1)),
-                  f"reg_sigma {refs['reg']['sigma']}",
-                  "reg_e " + " ".join(str(refs["reg"][f"e[{j}]"]) for j in range(1, p + 1)),
-                  "reg_u " + " ".join(str(refs["reg"][f"u[{j}]"]) for j in range(1, m + 1)),
-                  "sigma " + " ".join(str(int(s)) for s in np.asarray(sigma))]
-    except KeyError as exc:
-        raise FMUError(f"the FMUs do not have swreg's interface: no variable {exc}") from None
+    groups = {role: groups_of(vr) for role, vr in refs.items()}
+    for role, expected in (("plant", PLANT_ROLE), ("reg", REGULATOR_ROLE)):
+        missing = [g for g in expected.inputs + expected.outputs if not groups[role].get(g)]
+        if missing:
+            raise FMUError(f"the {expected.name} FMU does not have swreg's interface: no {', '.join(missing)}")
+
+    def line(key, role, group):
+        return f"{key} " + " ".join(str(refs[role][name]) for name in groups[role][group])
+
+    lines += [f"p {len(groups['plant']['e'])}", f"m {len(groups['plant']['u'])}", f"ts {ts!r}",
+              line("plant_sigma", "plant", "sigma"), line("plant_e", "plant", "e"), line("plant_u", "plant", "u"),
+              line("reg_sigma", "reg", "sigma"), line("reg_e", "reg", "e"), line("reg_u", "reg", "u"),
+              "sigma " + " ".join(str(int(s)) for s in np.asarray(sigma))]
     cfg = workdir / "host.cfg"
     cfg.write_text("\n".join(lines) + "\n")
     return cfg

@@ -94,15 +94,24 @@ def _simulate_libcosim(args, sigma):
 
     from .libcosim_engine import run_fmus_libcosim
 
-    from .master import indexed_count
+    from plant_fmu.fmi.interface import groups_of
 
     md = read_model_description(str(args.plant))
-    names = [v.name for v in md.modelVariables]
-    p, m = indexed_count(names, "e"), indexed_count(names, "u")
+    groups = groups_of(v.name for v in md.modelVariables)
+    p, m = len(groups.get("e", [])), len(groups.get("u", []))
     ts = float(md.defaultExperiment.stepSize)
     with tempfile.TemporaryDirectory() as tmp:
         sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
         return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
+
+
+def _add_backend_option(p):
+    from plant_fmu.fmi import BACKENDS, DEFAULT_BACKEND
+
+    p.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND,
+                   help="how the FMUs are built: 'native' (generated C compiled with the system C compiler; the FMUs "
+                        "need nothing from the host; default) or 'pythonfmu' (Python slaves; no compiler needed, "
+                        "but the host must provide Python and numpy)")
 
 
 def build_parser():
@@ -132,6 +141,7 @@ def build_parser():
     _add_state_options(p, regulator=True)
     _add_sigma_options(p)
     _add_synthesis_options(p)
+    _add_backend_option(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("export", help="build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design")
@@ -142,6 +152,7 @@ def build_parser():
     p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p)
+    _add_backend_option(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("simulate", help="co-simulate a plant FMU and a regulator FMU with fmpy")
@@ -226,7 +237,7 @@ def cmd_reproduce(args, out):
     spec = load_spec(args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
     result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
-                       xr0=args.xr0, sigma=sigma, force=args.force)
+                       xr0=args.xr0, sigma=sigma, force=args.force, backend=args.backend)
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -240,7 +251,7 @@ def cmd_export(args, out):
     spec = _spec_for(design, args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
-                        overwrite=args.force)
+                        overwrite=args.force, backend=args.backend)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 

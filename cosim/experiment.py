@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu.exceptions import SwregError
+from plant_fmu.fmi import DEFAULT_BACKEND, check_backend
+from plant_fmu.fmi.native import find_compiler
 from plant_fmu.fmu import build_plant_fmu
 from plant_fmu.spec import default_spec
 from plant_fmu.switching import build_switching_fmu
@@ -91,12 +93,17 @@ def _prepare_out_dir(out_dir, force):
     return out_dir
 
 
-def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False):
+def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False,
+                backend=DEFAULT_BACKEND):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
     ``sigma`` (per sample) defaults to the spec's experiment signal, else the
-    built-in example's.  Returns a dict name -> path.
+    built-in example's.  ``backend`` is ``"native"`` (generated C, the default)
+    or ``"pythonfmu"``.  Returns a dict name -> path.
     """
+    check_backend(backend)
+    if backend == "native":
+        find_compiler()  # before anything is built
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     design.check_against(spec)
@@ -110,17 +117,19 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
         existing = [str(p) for p in targets.values() if p.exists()]
         if existing:
             raise SwregError("; ".join(f"{p} exists already" for p in existing) + "; not overwriting (use --force)")
-    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite, stop_time=stop)
-    reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop)
+    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite, stop_time=stop,
+                            backend=backend)
+    reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop,
+                              backend=backend)
     switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,
-                                    overwrite=overwrite)
-    ssp = write_ssp(targets["system.ssp"], plant, reg, switching, spec.m, spec.p, x0, xg0, xr0, stop,
-                    spec.sampling_time, overwrite=overwrite)
+                                    overwrite=overwrite, backend=backend)
+    ssp = write_ssp(targets["system.ssp"], plant, reg, switching, x0, xg0, xr0, stop, spec.sampling_time,
+                    overwrite=overwrite)
     return {"plant.fmu": plant, "regulator.fmu": reg, "switching.fmu": switching, "system.ssp": ssp}
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
-              force=False, progress=True):
+              force=False, progress=True, backend=DEFAULT_BACKEND):
     """Run the paper's experiment end to end.
 
     Synthesize a regulator for ``spec`` (the built-in example by default),
@@ -140,12 +149,17 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         Initial states (the spec's experiment, else documented defaults).
     sigma : sequence of int, optional
         Switching signal (the spec's experiment by default).
+    backend : {"native", "pythonfmu"}
+        How the FMUs are built (see :func:`plant_fmu.fmi.export_fmu`).
 
     Returns
     -------
     ExperimentResult
     """
     spec = default_spec() if spec is None else spec
+    check_backend(backend)
+    if backend == "native":
+        find_compiler()  # before any synthesis: the export would fail after it
     options = SynthesisOptions() if options is None else options
     out_dir = _prepare_out_dir(out_dir, force)
     if sigma is None:
@@ -163,7 +177,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     with tempfile.TemporaryDirectory(prefix=".swreg-", dir=out_dir) as tmp:
         tmp = Path(tmp)
         design.save(tmp / "design.json")
-        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma)
+        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma, backend=backend)
         results = cosimulate(built["plant.fmu"], built["regulator.fmu"], sigma, progress=progress)
         deviation = results.max_abs_difference(reference)
         results.to_csv(tmp / "results.csv")
@@ -171,6 +185,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
                    title=f"{spec.name}: regulated error e = r − y (co-simulated FMUs)")
         summary = {
             "spec": spec.name,
+            "fmu_backend": backend,
             "solvable": report.solvable,
             "conditions": [c.to_dict() for c in report.conditions],
             "verification": verification.to_dict(),

@@ -17,6 +17,7 @@ libcosimpy is an optional dependency (``pip install "swreg[interop]"``).
 import numpy as np
 
 from plant_fmu.exceptions import SimulationError
+from plant_fmu.fmi.interface import groups_of
 from plant_fmu.spec import parse_sigma
 
 from .results import Results
@@ -87,8 +88,9 @@ def _collect(ex, samples, p, m):
     ex.add_observer(obs)
     idx = {name: ex.slave_index_from_instance_name(name) for name in ("plant", "regulator", "switching")}
     refs = {name: {v.name.decode(): v.reference for v in ex.slave_variables(i)} for name, i in idx.items()}
-    series = [("plant", f"{v}[{j + 1}]", CosimVariableType.REAL) for v in ("e", "y", "r") for j in range(p)]
-    series += [("regulator", f"u[{j + 1}]", CosimVariableType.REAL) for j in range(m)]
+    groups = {name: groups_of(r) for name, r in refs.items()}
+    series = [("plant", var, CosimVariableType.REAL) for g in ("e", "y", "r") for var in groups["plant"][g]]
+    series += [("regulator", var, CosimVariableType.REAL) for var in groups["regulator"]["u"]]
     series += [("switching", "sigma", CosimVariableType.INTEGER)]
     for slave, var, typ in series:
         obs.start_time_series(idx[slave], refs[slave][var], typ)
@@ -161,13 +163,17 @@ def run_fmus_libcosim(plant_fmu, regulator_fmu, switching_fmu, samples, step, p,
 
     for target in ("plant", "regulator"):
         _connect_integer(ex, idx["switching"], refs["switching"]["sigma"], idx[target], refs[target]["sigma"])
-    for j in range(1, p + 1):
-        connect_real("plant", f"e[{j}]", "regulator", f"e[{j}]")
-    for j in range(1, m + 1):
-        connect_real("regulator", f"u[{j}]", "plant", f"u[{j}]")
+    groups = {name: groups_of(r) for name, r in refs.items()}
+    for a, b, group in (("plant", "regulator", "e"), ("regulator", "plant", "u")):
+        for var in groups[a][group]:
+            connect_real(a, var, b, var)
     for slave, prefix, values in (("plant", "x0", x0), ("plant", "xg0", xg0), ("regulator", "xr0", xr0)):
         if values is None:
             continue
-        for j, v in enumerate(np.asarray(values, dtype=float)):
-            ex.real_initial_value(idx[slave], refs[slave][f"{prefix}[{j + 1}]"], float(v))
+        names = groups[slave].get(prefix, [])
+        values = np.asarray(values, dtype=float).ravel()
+        if len(values) != len(names):
+            raise SimulationError(f"{prefix} has {len(values)} entries; the {slave} FMU expects {len(names)}")
+        for var, v in zip(names, values):
+            ex.real_initial_value(idx[slave], refs[slave][var], float(v))
     return _collect(ex, samples, p, m)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu.exceptions import FMUError, SimulationError
+from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, groups_of
 from plant_fmu.spec import parse_sigma
 
 from .results import Results
@@ -27,11 +28,7 @@ _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 def indexed_count(names, prefix):
     """How many of ``prefix[1]``, ``prefix[2]``, ... are among ``names`` (counting stops at the first gap)."""
-    names = set(names)
-    k = 0
-    while f"{prefix}[{k + 1}]" in names:
-        k += 1
-    return k
+    return len(groups_of(names).get(prefix, []))
 
 
 @dataclass
@@ -117,6 +114,11 @@ class FMUInstance:
     def count(self, prefix):
         return indexed_count(self.vr, prefix)
 
+    @property
+    def groups(self):
+        """The FMU's variable groups (``{"e": ["e[1]", "e[2]"], ...}``), from its modelDescription."""
+        return groups_of(self.vr)
+
     def close(self):
         try:
             if self._initialized:
@@ -171,6 +173,126 @@ def _params(inst, prefix, values):
     return {f"{prefix}[{j + 1}]": v for j, v in enumerate(values)}
 
 
+def _check_role(inst, role):
+    """Raise unless the FMU has every group of ``role`` with the right causality; returns the group sizes."""
+    groups = inst.groups
+    for kind, names in (("input", role.inputs), ("output", role.outputs)):
+        for g in names:
+            if g not in groups or not groups[g]:
+                raise SimulationError(f"{inst.path.name} does not have the {role.name} interface "
+                                      f"({', '.join(role.inputs)} inputs, {', '.join(role.outputs)} outputs): "
+                                      f"no variable {g if g == 'sigma' else g + '[1]'}")
+            inst.expect(role.name, groups[g], kind)
+    return {g: len(groups[g]) for g in role.inputs + role.outputs}
+
+
+class _Loop:
+    """The closed loop's FMI calls, prepared once.
+
+    The eight FMI calls of a sample go straight to the functions of the library
+    that fmpy loaded, through ctypes prototypes that take addresses: value
+    references and buffers are laid out once, and ``fmi2GetReal`` writes
+    straight into the result rows, so a sample allocates nothing.  When an FMI
+    call logger is set on an fmpy instance (``fmiCallLogger``), the loop goes
+    through fmpy's logging wrappers instead.
+    """
+
+    def __init__(self, plant, reg, p, m):
+        from fmpy.fmi2 import fmi2Integer, fmi2ValueReference
+
+        self._keep = []
+
+        def vrs(inst, names):
+            refs = (fmi2ValueReference * len(names))(*inst.refs(names))
+            self._keep.append(refs)
+            return refs
+
+        self.p, self.m = p, m
+        self.pf, self.rf = plant.fmu, reg.fmu
+        self.p_sigma, self.r_sigma = vrs(plant, ["sigma"]), vrs(reg, ["sigma"])
+        self.p_out = vrs(plant, plant.groups["e"] + plant.groups["y"] + plant.groups["r"])
+        self.p_u, self.r_u = vrs(plant, plant.groups["u"]), vrs(reg, reg.groups["u"])
+        self.r_e = vrs(reg, reg.groups["e"])
+        self.sigma = (fmi2Integer * 1)()
+        self.k = -1
+
+    @staticmethod
+    def _raw(fmu):
+        """``(setInteger, getReal, setReal, doStep)`` taking plain addresses, from fmpy's loaded library."""
+        from ctypes import CFUNCTYPE, c_double, c_int, c_size_t, c_void_p, cast
+
+        data = CFUNCTYPE(c_int, c_void_p, c_void_p, c_size_t, c_void_p)
+        step = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)
+        lib = fmu.dll
+        return tuple(proto(cast(getattr(lib, name), c_void_p).value) for proto, name in (
+            (data, "fmi2SetInteger"), (data, "fmi2GetReal"), (data, "fmi2SetReal"), (step, "fmi2DoStep")))
+
+    def run(self, sigma, t0, h, out, u_out, bar):
+        from ctypes import addressof
+
+        if getattr(self.pf, "fmiCallLogger", None) is not None or getattr(self.rf, "fmiCallLogger", None) is not None:
+            return self._run_logged(sigma, t0, h, out, u_out, bar)
+        assert out.flags.c_contiguous and u_out.flags.c_contiguous and out.dtype == u_out.dtype == np.float64
+        pc, rc = self.pf.component, self.rf.component
+        pc = pc if isinstance(pc, int) else pc.value if hasattr(pc, "value") else pc
+        rc = rc if isinstance(rc, int) else rc.value if hasattr(rc, "value") else rc
+        p_set_int, p_get, p_set, p_step = self._raw(self.pf)
+        r_set_int, r_get, r_set, r_step = self._raw(self.rf)
+        a = addressof
+        p_sigma, r_sigma, p_out, p_u = a(self.p_sigma), a(self.r_sigma), a(self.p_out), a(self.p_u)
+        r_u, r_e, sig = a(self.r_u), a(self.r_e), a(self.sigma)
+        sig_buf = self.sigma
+        p, m, n3 = self.p, self.m, 3 * self.p
+        out_row, u_row = out.ctypes.data, u_out.ctypes.data
+        out_stride, u_stride = out.strides[0], u_out.strides[0]
+        for k in range(sigma.shape[0]):
+            self.k = k
+            t = t0 + k * h
+            o, u = out_row + k * out_stride, u_row + k * u_stride
+            sig_buf[0] = int(sigma[k])
+            if p_set_int(pc, p_sigma, 1, sig) > 1 or r_set_int(rc, r_sigma, 1, sig) > 1:
+                self._fail("fmi2SetInteger(sigma)")
+            if p_get(pc, p_out, n3, o) > 1:
+                self._fail("plant fmi2GetReal(e, y, r)")
+            if r_set(rc, r_e, p, o) > 1:  # e(k): the first p values of the plant's outputs
+                self._fail("regulator fmi2SetReal(e)")
+            if r_get(rc, r_u, m, u) > 1:
+                self._fail("regulator fmi2GetReal(u)")
+            if p_set(pc, p_u, m, u) > 1:
+                self._fail("plant fmi2SetReal(u)")
+            if p_step(pc, t, h, 1) > 1:
+                self._fail("plant fmi2DoStep")
+            if r_step(rc, t, h, 1) > 1:
+                self._fail("regulator fmi2DoStep")
+            bar.update(k)
+
+    def _run_logged(self, sigma, t0, h, out, u_out, bar):
+        """The same loop through fmpy's wrappers, which log every call to ``fmiCallLogger``."""
+        pf, rf = self.pf, self.rf
+        p_out = [int(v) for v in self.p_out]
+        p_u, r_u, r_e = [int(v) for v in self.p_u], [int(v) for v in self.r_u], [int(v) for v in self.r_e]
+        p = self.p
+        for k in range(sigma.shape[0]):
+            self.k = k
+            t = t0 + k * h
+            s = [int(sigma[k])]
+            pf.setInteger([int(self.p_sigma[0])], s)
+            rf.setInteger([int(self.r_sigma[0])], s)
+            vals = pf.getReal(p_out)
+            rf.setReal(r_e, vals[:p])
+            u = rf.getReal(r_u)
+            pf.setReal(p_u, u)
+            out[k] = vals
+            u_out[k] = u
+            pf.doStep(t, h)
+            rf.doStep(t, h)
+            bar.update(k)
+
+    @staticmethod
+    def _fail(call):
+        raise RuntimeError(f"{call} failed")
+
+
 def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=0.0, step=None,
                progress=True):
     """Co-simulate a plant FMU and a regulator FMU under a switching signal.
@@ -178,10 +300,11 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
     Parameters
     ----------
     plant_fmu, regulator_fmu : path
-        FMI 2.0 co-simulation FMUs with swreg's interface: the plant has
-        inputs ``u[1..m]``, ``sigma`` and outputs ``e``, ``y``, ``r``
+        FMI 2.0 co-simulation FMUs with swreg's interface
+        (:data:`plant_fmu.fmi.PLANT_ROLE`, :data:`plant_fmu.fmi.REGULATOR_ROLE`):
+        the plant has inputs ``u[1..m]``, ``sigma`` and outputs ``e``, ``y``, ``r``
         (``[1..p]``); the regulator has inputs ``e[1..p]``, ``sigma`` and
-        outputs ``u[1..m]``.
+        outputs ``u[1..m]``.  Either backend, or FMUs of your own.
     sigma : sequence of int or dict
         Mode per sample, or ``{"schedule": [[k0, mode], ...], "samples": K}``.
     x0, xg0, xr0 : array_like, optional
@@ -202,6 +325,14 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
     ------
     SimulationError, FMUError
         With the FMU's own log messages when a call fails.
+
+    Notes
+    -----
+    At sample ``k`` the master sets ``sigma(k)`` on both FMUs, reads ``e(k)``
+    from the plant, sets it on the regulator, reads ``u(k)`` and sets it on the
+    plant, then steps both: the paper's loop, with its feedthrough
+    ``sigma(k), e(k) -> u(k)``.  The value references and buffers are prepared
+    once, so a sample costs eight FMI calls and no allocation.
     """
     if isinstance(sigma, dict):
         sigma = parse_sigma({"schedule": sigma["schedule"]}, samples=sigma.get("samples")) \
@@ -210,62 +341,36 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         sigma = parse_sigma(list(np.asarray(sigma).tolist()))
     plant = FMUInstance(Path(plant_fmu), "plant")
     reg = FMUInstance(Path(regulator_fmu), "regulator")
-    instances = []
-    k = -1
+    loop = None
     try:
         for inst in (plant, reg):
             inst.open()
-            instances.append(inst)
-        p, m = plant.count("e"), plant.count("u")
-        if p == 0 or m == 0:
-            raise SimulationError(f"{plant.path.name} does not have the plant interface (u[..] inputs, e[..] outputs)")
-        plant.expect("plant", [f"{n}[{j + 1}]" for n in ("e", "y", "r") for j in range(p)], "output")
-        plant.expect("plant", [f"u[{j + 1}]" for j in range(m)] + ["sigma"], "input")
-        reg.expect("regulator", [f"u[{j + 1}]" for j in range(m)], "output")
-        reg.expect("regulator", [f"e[{j + 1}]" for j in range(p)] + ["sigma"], "input")
-        if reg.count("e") != p or reg.count("u") != m:
+        sizes = _check_role(plant, PLANT_ROLE)
+        p, m = sizes["e"], sizes["u"]
+        rsizes = _check_role(reg, REGULATOR_ROLE)
+        if rsizes["e"] != p or rsizes["u"] != m:
             raise SimulationError(f"interface mismatch: the plant has {p} errors and {m} inputs, the regulator "
-                                  f"takes {reg.count('e')} errors and gives {reg.count('u')} inputs")
+                                  f"takes {rsizes['e']} errors and gives {rsizes['u']} inputs")
         plant.initialize(t0, {**_params(plant, "x0", x0), **_params(plant, "xg0", xg0)})
         reg.initialize(t0, _params(reg, "xr0", xr0))
-        ts = [inst.fmu.getReal(inst.refs(["Ts"]))[0] if "Ts" in inst.vr else None for inst in instances]
+        ts = [inst.fmu.getReal(inst.refs(["Ts"]))[0] if "Ts" in inst.vr else None for inst in (plant, reg)]
         if ts[0] is not None and ts[1] is not None and abs(ts[0] - ts[1]) > 1e-12 * max(1.0, ts[0]):
             raise SimulationError(f"sampling times differ: plant Ts = {ts[0]!r} s, regulator Ts = {ts[1]!r} s")
         h = step if step is not None else (ts[0] if ts[0] is not None else plant.md.defaultExperiment.stepSize)
         h = float(h)
-
-        p_sigma, r_sigma = plant.refs(["sigma"]), reg.refs(["sigma"])
-        p_out = plant.refs([f"{n}[{j + 1}]" for n in ("e", "y", "r") for j in range(p)])
-        p_u = plant.refs([f"u[{j + 1}]" for j in range(m)])
-        r_e = reg.refs([f"e[{j + 1}]" for j in range(p)])
-        r_u = reg.refs([f"u[{j + 1}]" for j in range(m)])
         K = sigma.shape[0]
-        time = np.empty(K)
         out = np.empty((K, 3 * p))
         u_out = np.empty((K, m))
-        bar = _Progress(K, progress)
-        pf, rf = plant.fmu, reg.fmu
-        for k in range(K):
-            t = t0 + k * h
-            s = [int(sigma[k])]
-            pf.setInteger(p_sigma, s)
-            rf.setInteger(r_sigma, s)
-            vals = pf.getReal(p_out)
-            rf.setReal(r_e, vals[:p])
-            u = rf.getReal(r_u)
-            pf.setReal(p_u, u)
-            time[k] = t
-            out[k] = vals
-            u_out[k] = u
-            pf.doStep(t, h)
-            rf.doStep(t, h)
-            bar.update(k)
+        loop = _Loop(plant, reg, p, m)
+        loop.run(sigma, float(t0), h, out, u_out, _Progress(K, progress))
+        time = t0 + h * np.arange(K)
         return Results(time=time, sigma=sigma.copy(), e=out[:, :p], y=out[:, p:2 * p], r=out[:, 2 * p:],
                        u=u_out)
     except (SimulationError, FMUError):
         raise
     except Exception as exc:  # noqa: BLE001 - fmpy signals failures with plain exceptions
         logs = "; ".join(f"{inst.name}: {inst.messages()}" for inst in (plant, reg) if inst.messages())
+        k = getattr(loop, "k", -1)
         where = f" at sample {k}" if k >= 0 else ""
         raise SimulationError(f"co-simulation failed{where}: {exc}" + (f" ({logs})" if logs else "")) from None
     finally:

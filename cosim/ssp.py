@@ -15,6 +15,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from plant_fmu.exceptions import FMUError
+from plant_fmu.fmi.interface import groups_of
 
 __all__ = ["write_ssp", "SSD_NS", "fmpy_parameter_set"]
 
@@ -51,35 +52,42 @@ def _component(parent, name, source, connectors, parameters):
     return comp
 
 
-def system_structure(m, p, x0, xg0, xr0, stop_time, step, name="swreg_closed_loop"):
-    """The ``SystemStructure.ssd`` document as an ElementTree element."""
+def _connectors(fmu):
+    """``[(name, kind, type), ...]`` of an FMU's inputs, outputs and parameters, from its modelDescription."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    return [(v.name, v.causality, "Integer" if v.type == "Integer" else "Real") for v in md.modelVariables
+            if v.causality in ("input", "output", "parameter")]
+
+
+def system_structure(connectors, parameters, stop_time, step, name="swreg_closed_loop"):
+    """The ``SystemStructure.ssd`` document as an ElementTree element.
+
+    Parameters
+    ----------
+    connectors : dict
+        Component name (``switching``, ``plant``, ``regulator``) -> ``[(variable, kind, type), ...]``.
+    parameters : dict
+        Component name -> ``[(parameter, value), ...]``.
+    """
     root = ET.Element(_q("ssd", "SystemStructureDescription"), {"version": "1.0", "name": name})
     system = ET.SubElement(root, _q("ssd", "System"), {"name": "closed_loop"})
     elements = ET.SubElement(system, _q("ssd", "Elements"))
-    _component(elements, "switching", "resources/switching.fmu", [("sigma", "output", "Integer")], [])
-    plant_conn = ([(f"u[{j}]", "input", "Real") for j in range(1, m + 1)] + [("sigma", "input", "Integer")]
-                  + [(f"{v}[{j}]", "output", "Real") for v in ("e", "y", "r") for j in range(1, p + 1)]
-                  + [(f"x0[{j}]", "parameter", "Real") for j in range(1, len(x0) + 1)]
-                  + [(f"xg0[{j}]", "parameter", "Real") for j in range(1, len(xg0) + 1)])
-    _component(elements, "plant", "resources/plant.fmu", plant_conn,
-               [(f"x0[{j + 1}]", v) for j, v in enumerate(x0)] + [(f"xg0[{j + 1}]", v) for j, v in enumerate(xg0)])
-    reg_conn = ([(f"e[{j}]", "input", "Real") for j in range(1, p + 1)] + [("sigma", "input", "Integer")]
-                + [(f"u[{j}]", "output", "Real") for j in range(1, m + 1)]
-                + [(f"xr0[{j}]", "parameter", "Real") for j in range(1, len(xr0) + 1)])
-    _component(elements, "regulator", "resources/regulator.fmu", reg_conn,
-               [(f"xr0[{j + 1}]", v) for j, v in enumerate(xr0)])
+    for comp in ("switching", "plant", "regulator"):
+        _component(elements, comp, f"resources/{comp}.fmu", connectors[comp], parameters.get(comp, []))
     connections = ET.SubElement(system, _q("ssd", "Connections"))
 
     def connect(a, ac, b, bc):
         ET.SubElement(connections, _q("ssd", "Connection"),
                       {"startElement": a, "startConnector": ac, "endElement": b, "endConnector": bc})
 
+    groups = {comp: groups_of(n for n, _, _ in conns) for comp, conns in connectors.items()}
     connect("switching", "sigma", "plant", "sigma")
     connect("switching", "sigma", "regulator", "sigma")
-    for j in range(1, p + 1):
-        connect("plant", f"e[{j}]", "regulator", f"e[{j}]")
-    for j in range(1, m + 1):
-        connect("regulator", f"u[{j}]", "plant", f"u[{j}]")
+    for out_comp, in_comp, group in (("plant", "regulator", "e"), ("regulator", "plant", "u")):
+        for var in groups[out_comp][group]:
+            connect(out_comp, var, in_comp, var)
     exp = ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(stop_time))})
     annotations = ET.SubElement(exp, _q("ssd", "Annotations"))
     ann = ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
@@ -88,9 +96,11 @@ def system_structure(m, p, x0, xg0, xr0, stop_time, step, name="swreg_closed_loo
     return root
 
 
-def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0, stop_time, step,
-              overwrite=False):
+def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, x0, xg0, xr0, stop_time, step, overwrite=False):
     """Write ``system.ssp`` with the three FMUs and the wiring of the closed loop.
+
+    The connectors come from the FMUs' own modelDescriptions (their declared
+    interfaces), so the SSP always matches the FMUs it packs.
 
     Parameters
     ----------
@@ -98,8 +108,6 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
         The ``.ssp`` file; an existing one is kept unless ``overwrite``.
     plant_fmu, regulator_fmu, switching_fmu : path
         The FMUs to pack (as ``resources/plant.fmu`` etc.).
-    m, p : int
-        Plant inputs and error components.
     x0, xg0, xr0 : sequence of float
         Initial states, written as parameter values.
     stop_time, step : float
@@ -110,7 +118,15 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
         raise FMUError(f"SSP file name must end in .ssp; got {dest}")
     if dest.exists() and not overwrite:
         raise FMUError(f"{dest} exists already; not overwriting it")
-    root = system_structure(m, p, list(x0), list(xg0), list(xr0), stop_time, step)
+    fmus = {"plant": plant_fmu, "regulator": regulator_fmu, "switching": switching_fmu}
+    connectors = {comp: _connectors(path) for comp, path in fmus.items()}
+    values = {"x0": list(x0), "xg0": list(xg0), "xr0": list(xr0)}
+    parameters = {}
+    for comp in ("plant", "regulator"):
+        groups = groups_of(n for n, _, _ in connectors[comp])
+        parameters[comp] = [(var, v) for g in ("x0", "xg0", "xr0") if g in groups
+                            for var, v in zip(groups[g], values[g], strict=True)]
+    root = system_structure(connectors, parameters, stop_time, step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     fd, tmp = tempfile.mkstemp(suffix=".ssp", dir=dest.parent)
@@ -118,9 +134,9 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
     try:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", ssd)
-            for name, path in (("plant.fmu", plant_fmu), ("regulator.fmu", regulator_fmu),
-                               ("switching.fmu", switching_fmu)):
-                z.write(path, f"resources/{name}")
+            for name, path in fmus.items():
+                z.write(path, f"resources/{name}.fmu")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, dest)
     finally:
         if os.path.exists(tmp):

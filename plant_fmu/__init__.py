@@ -24,7 +24,7 @@ from .spec import (
     spec_from_dict,
 )
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "Experiment",

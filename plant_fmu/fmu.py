@@ -1,14 +1,14 @@
-"""The plant + exosystem FMU (FMI 2.0 co-simulation, pythonfmu)."""
+"""The plant + exosystem FMU: its interface, its equations' data, and the export."""
 
 from pathlib import Path
 
 from ._checks import as_vector
-from .fmu_build import build_fmu
+from .fmi import DEFAULT_BACKEND, FMUModel, InterfaceBuilder, export_fmu
 
-__all__ = ["build_plant_fmu", "plant_fmu_data"]
+__all__ = ["build_plant_fmu", "plant_fmu_data", "plant_interface", "plant_model"]
 
-SLAVE = Path(__file__).with_name("swreg_plant_slave.py")
-DATA_NAME = "swreg_plant_data.json"
+C_SOURCE = Path(__file__).resolve().parent / "fmi" / "c" / "plant.c"
+SLAVE = Path(__file__).resolve().with_name("swreg_plant_slave.py")
 
 
 def _stop_time(spec):
@@ -16,8 +16,47 @@ def _stop_time(spec):
     return (ex.samples if ex is not None and ex.samples else 100) * spec.sampling_time
 
 
+def plant_interface(spec, x0, xg0, stop_time):
+    """The plant FMU's variables, dependencies and default experiment (one declaration for every backend).
+
+    Inputs ``u[1..m]`` (Real), ``sigma`` (Integer, discrete); parameter
+    ``sigma_when_unset``; outputs ``e``, ``y``, ``r`` (``[1..p]``); parameters
+    ``x0[1..n]``, ``xg0[1..ng]``; calculated parameter ``Ts``.  Every output
+    depends on ``sigma`` directly (the output at ``t_k`` uses ``sigma(k)``) and
+    on no ``u`` (no feedthrough).
+    """
+    n, m, p, ng, N = spec.n, spec.m, spec.p, spec.ng, spec.n_modes
+    b = InterfaceBuilder("plant", spec.name, "Discrete-time linear switching plant with exosystem (swreg)")
+    b.add("u", m, causality="input", variability="continuous", start=0.0,
+          description="plant input {j}, held over each step")
+    b.add("sigma", type="Integer", causality="input", variability="discrete", start=1,
+          description=f"active mode 1..{N} (switching signal)")
+    b.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact", start=0,
+          description="mode to use while sigma is 0, for engines that start their connections at zero "
+                      "(e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")
+    e = b.add("e", p, causality="output", variability="discrete", initial="calculated",
+              description="error (reference minus output), component {j}, at the current sample")
+    y = b.add("y", p, causality="output", variability="discrete", initial="calculated",
+              description="regulated output C x, component {j}, at the current sample")
+    r = b.add("r", p, causality="output", variability="discrete", initial="calculated",
+              description="reference Eg xg, component {j}, at the current sample")
+    xs = b.add("x0", n, causality="parameter", variability="fixed", initial="exact", start=list(x0),
+               description="initial plant state {j}")
+    xgs = b.add("xg0", ng, causality="parameter", variability="fixed", initial="exact", start=list(xg0),
+                description="initial exosystem state {j}")
+    b.add("Ts", causality="calculatedParameter", variability="fixed", initial="calculated",
+          description="sampling time in seconds (fixed by the design)")
+    for name in e + y + r:
+        b.outputs[name] = ["sigma"]
+    for names, deps in ((e, xs + xgs), (y, xs), (r, xgs)):
+        for name in names:
+            b.initial_unknowns[name] = ["sigma", "sigma_when_unset"] + deps
+    b.initial_unknowns["Ts"] = []
+    return b.build((0.0, stop_time, spec.sampling_time))
+
+
 def plant_fmu_data(spec, x0=None, xg0=None, stop_time=None):
-    """The resource data of the plant FMU (matrices, default initial states, stop time)."""
+    """The data of the plant FMU (matrices, default initial states, stop time), as JSON-able dict."""
     x0, xg0, _ = spec.initial_state(x0, xg0)
     stop_time = _stop_time(spec) if stop_time is None else float(stop_time)
     modes = [{k: getattr(mo, k).tolist() for k in ("A", "B", "C", "Ag", "Eg", "D")} for mo in spec.modes]
@@ -25,7 +64,23 @@ def plant_fmu_data(spec, x0=None, xg0=None, stop_time=None):
             "modes": modes, "x0": x0.tolist(), "xg0": xg0.tolist(), "stop_time": stop_time}
 
 
-def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None):
+def plant_model(spec, x0=None, xg0=None, stop_time=None):
+    """The plant as an :class:`~plant_fmu.fmi.FMUModel`, ready for any backend."""
+    n, p, ng = spec.n, spec.p, spec.ng
+    if x0 is not None:
+        x0 = as_vector(x0, "x0", size=n)
+    if xg0 is not None:
+        xg0 = as_vector(xg0, "xg0", size=ng)
+    data = plant_fmu_data(spec, x0, xg0, stop_time)
+    itf = plant_interface(spec, data["x0"], data["xg0"], data["stop_time"])
+    arrays = {f"swreg_{k}": [x for mo in spec.modes for x in getattr(mo, k).ravel()]
+              for k in ("A", "B", "C", "Ag", "Eg", "D")}
+    return FMUModel(interface=itf, model_identifier="swreg_plant", c_source=C_SOURCE,
+                    defines={"N_MODES": spec.n_modes, "NX": n, "NU": spec.m, "NP": p, "NG": ng}, arrays=arrays,
+                    state_size=n + ng, slave_source=SLAVE, slave_data=data)
+
+
+def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND):
     """Export the switching plant with its exosystem as ``plant.fmu``.
 
     Parameters
@@ -38,6 +93,9 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
         experiment or documented defaults otherwise).
     stop_time : float, optional
         Stop time of the DefaultExperiment (the spec's experiment length, else 100 samples).
+    backend : {"native", "pythonfmu"}
+        Generated C (default; needs a C compiler at export, nothing at run time)
+        or pythonfmu (needs Python and numpy in the host at run time).
 
     Returns
     -------
@@ -45,26 +103,6 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
 
     Notes
     -----
-    Variables: inputs ``u[1..m]`` (Real), ``sigma`` (Integer, discrete);
-    outputs ``e[1..p]``, ``y[1..p]``, ``r[1..p]``; parameters ``x0[1..n]``,
-    ``xg0[1..ng]``, ``sigma_when_unset`` (Integer, default 0: a ``sigma`` of 0 is
-    an error; a mode: used while ``sigma`` is 0); calculated parameter ``Ts``.  Every output depends on
-    ``sigma`` directly (the output at ``t_k`` uses ``sigma(k)``) and on no
-    ``u`` (no feedthrough).
+    The variables are declared once in :func:`plant_interface`.
     """
-    n, p, ng = spec.n, spec.p, spec.ng
-    if x0 is not None:
-        x0 = as_vector(x0, "x0", size=n)
-    if xg0 is not None:
-        xg0 = as_vector(xg0, "xg0", size=ng)
-    data = plant_fmu_data(spec, x0, xg0, stop_time)
-    xs = [f"x0[{j + 1}]" for j in range(n)]
-    xgs = [f"xg0[{j + 1}]" for j in range(ng)]
-    outputs, initial = {}, {}
-    for j in range(1, p + 1):
-        outputs[f"e[{j}]"] = outputs[f"y[{j}]"] = outputs[f"r[{j}]"] = ["sigma"]
-        initial[f"e[{j}]"] = ["sigma", "sigma_when_unset"] + xs + xgs
-        initial[f"y[{j}]"] = ["sigma", "sigma_when_unset"] + xs
-        initial[f"r[{j}]"] = ["sigma", "sigma_when_unset"] + xgs
-    initial["Ts"] = []
-    return build_fmu(SLAVE, data, DATA_NAME, dest, outputs, initial, overwrite)
+    return export_fmu(plant_model(spec, x0, xg0, stop_time), dest, backend=backend, overwrite=overwrite)

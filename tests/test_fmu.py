@@ -19,12 +19,42 @@ from plant_fmu.fmu import build_plant_fmu
 from regulator_fmu.fmu import build_regulator_fmu
 
 
+BACKENDS = ["native", "pythonfmu"]
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend(request):
+    if request.param == "native":
+        from plant_fmu.fmi.native import find_compiler
+
+        try:
+            find_compiler()
+        except FMUError:
+            pytest.skip("the native backend needs a C compiler")
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory, example_spec, example_design):
-    d = tmp_path_factory.mktemp("fmus")
-    plant = build_plant_fmu(example_spec, d / "plant.fmu")
-    reg = build_regulator_fmu(example_design, d / "regulator.fmu")
+def fmus(tmp_path_factory, example_spec, example_design, backend):
+    d = tmp_path_factory.mktemp(f"fmus_{backend}")
+    plant = build_plant_fmu(example_spec, d / "plant.fmu", backend=backend)
+    reg = build_regulator_fmu(example_design, d / "regulator.fmu", backend=backend)
     return plant, reg
+
+
+def _status(call, *args):
+    """The FMI status of an fmpy call: 0 (OK), or the status of the FMICallException it raised."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        call(*args)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def _logged(inst, status, text):
+    return any(s == status and text in m for s, m in inst.log)
 
 
 def test_fmpy_validate_finds_no_problems(fmus):
@@ -99,16 +129,14 @@ def _initialized(path, name="x"):
     return FMUInstance(path, name).open().initialize()
 
 
+@pytest.mark.parametrize("h", [0.15, 0.0, -0.1, float("nan"), float("inf"), -float("inf"), 1e300])
 @pytest.mark.parametrize("which", [0, 1])
-def test_fault_bad_step_size(fmus, which):
-    from fmpy.fmi1 import FMICallException
-
+def test_fault_bad_step_size(fmus, which, h):
     inst = _initialized(fmus[which])
     try:
-        with pytest.raises(FMICallException) as info:
-            inst.fmu.doStep(0.0, 0.15)
-        assert info.value.status >= 2  # discard: the step was refused
-        assert any(s == "ERROR" and "not a positive multiple of the sampling time" in m for s, m in inst.log)
+        for _ in range(3):  # repeated refusals leave the instance alive (pythonfmu used to segfault here)
+            assert _status(inst.fmu.doStep, 0.0, h) == 2  # fmi2Discard: the step was refused
+        assert _logged(inst, "DISCARD", "not a positive multiple of the sampling time")
         inst.fmu.doStep(0.0, 0.1)  # the instance is still usable
     finally:
         inst.close()
@@ -117,14 +145,11 @@ def test_fault_bad_step_size(fmus, which):
 @pytest.mark.parametrize("bad_sigma", [0, 3])
 @pytest.mark.parametrize("which", [0, 1])
 def test_fault_sigma_outside_modes(fmus, which, bad_sigma):
-    from fmpy.fmi1 import FMICallException
-
     inst = _initialized(fmus[which])
     try:
         inst.fmu.setInteger(inst.refs(["sigma"]), [bad_sigma])
-        with pytest.raises(FMICallException):
-            inst.fmu.doStep(0.0, 0.1)
-        assert any(s == "ERROR" and f"sigma = {bad_sigma} is outside the modes 1..2" in m for s, m in inst.log)
+        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
+        assert _logged(inst, "DISCARD", f"sigma = {bad_sigma} is outside the modes 1..2")
         inst.fmu.setInteger(inst.refs(["sigma"]), [1])
         inst.fmu.doStep(0.0, 0.1)
     finally:
@@ -133,14 +158,13 @@ def test_fault_sigma_outside_modes(fmus, which, bad_sigma):
 
 @pytest.mark.parametrize("which,var", [(0, "u[2]"), (1, "e[1]")])
 def test_fault_nan_input(fmus, which, var):
-    from fmpy.fmi1 import FMICallException
-
     inst = _initialized(fmus[which])
     try:
         inst.fmu.setReal(inst.refs([var]), [float("nan")])
-        with pytest.raises(FMICallException):
-            inst.fmu.doStep(0.0, 0.1)
-        assert any(s == "ERROR" and f"non-finite input {var} = nan" in m for s, m in inst.log)
+        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
+        assert _logged(inst, "DISCARD", f"non-finite input {var} = nan")
+        inst.fmu.setReal(inst.refs([var]), [0.0])
+        inst.fmu.doStep(0.0, 0.1)
     finally:
         inst.close()
 
@@ -320,3 +344,246 @@ def test_fmus_are_self_contained(tmp_path, fmus, example_spec, example_design):
     got = np.array(json.loads(r.stdout.strip().splitlines()[-1]))
     ref = simulate_closed_loop(example_spec, example_design)
     np.testing.assert_allclose(got, ref.e, rtol=0, atol=1e-12)
+
+
+# --- faults of the FMI calling sequence and of parameters: logged, answered, never fatal -------------
+
+#: what a refused set returns: the native FMUs answer fmi2Error; pythonfmu cannot return a status from a
+#: Python setter (an exception would be fmi2Fatal), so its slaves log the error and ignore the value
+REFUSED_SET = {"native": 3, "pythonfmu": 0}
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_step_before_initialization_and_after_terminate(fmus, which, backend):
+    inst = FMUInstance(fmus[which], "early").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        assert _status(inst.fmu.doStep, 0.0, 0.1) >= 2
+        assert any(s in ("ERROR", "DISCARD") and "fmi2ExitInitializationMode" in m for s, m in inst.log)
+        inst.fmu.enterInitializationMode()
+        inst.fmu.exitInitializationMode()
+        inst._initialized = True
+        inst.fmu.doStep(0.0, 0.1)
+        inst.fmu.terminate()
+        inst._initialized = False
+        inst.log.clear()
+        assert _status(inst.fmu.doStep, 0.1, 0.1) in ((3,) if backend == "native" else (2, 3))
+        assert any(s in ("ERROR", "DISCARD") and "fmi2Terminate" in m for s, m in inst.log)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "Ts"), (0, "e[1]"), (1, "Ts"), (1, "u[2]")])
+def test_fault_set_of_a_variable_that_is_not_settable(fmus, which, var, backend):
+    inst = _initialized(fmus[which])
+    try:
+        before = inst.fmu.getReal(inst.refs([var]))
+        assert _status(inst.fmu.setReal, inst.refs([var]), [0.5]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", f"{var} is ")
+        assert inst.fmu.getReal(inst.refs([var])) == before
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "x0[2]"), (0, "xg0[1]"), (1, "xr0[3]")])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_fault_non_finite_initial_state(fmus, which, var, bad, backend):
+    inst = FMUInstance(fmus[which], "nan0").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst._initialized = True
+        assert _status(inst.fmu.setReal, inst.refs([var]), [bad]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "initial states must be finite")
+        inst.fmu.exitInitializationMode()
+        assert np.isfinite(inst.fmu.getReal(inst.refs([var]))[0])
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_sigma_when_unset_out_of_range(fmus, which, backend):
+    inst = FMUInstance(fmus[which], "unset").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst._initialized = True
+        ref = inst.refs(["sigma_when_unset"])
+        assert _status(inst.fmu.setInteger, ref, [5]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
+        inst.fmu.setInteger(ref, [2])
+        inst.fmu.exitInitializationMode()
+        inst.fmu.setInteger(inst.refs(["sigma"]), [0])
+        inst.fmu.doStep(0.0, 0.1)  # sigma = 0 runs in mode 2
+    finally:
+        inst.close()
+
+
+def test_fault_parameter_set_after_initialization(fmus, backend):
+    inst = _initialized(fmus[0])
+    try:
+        before = inst.fmu.getReal(inst.refs(["x0[1]"]))
+        assert _status(inst.fmu.setReal, inst.refs(["x0[1]"]), [3.0]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "fixed parameter")
+        assert inst.fmu.getReal(inst.refs(["x0[1]"])) == before
+    finally:
+        inst.close()
+
+
+def test_status_queries(fmus, backend):
+    """fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated) answer with a value."""
+    if backend == "pythonfmu":
+        pytest.skip("pythonfmu's C++ layer answers OK without writing the value (not ours to fix)")
+    from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+
+    inst = _initialized(fmus[0])
+    try:
+        for k in range(3):
+            inst.fmu.doStep(0.1 * k, 0.1)
+        assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.3, abs=1e-15)
+        assert inst.fmu.getBooleanStatus(fmi2Terminated) is False or inst.fmu.getBooleanStatus(fmi2Terminated) == 0
+    finally:
+        inst.close()
+
+
+def test_fifty_instances_interleaved(tmp_path, example_spec, example_design, backend):
+    """25 plants and 25 regulators alive at once, stepped interleaved, each equal to its numpy reference."""
+    plant = build_plant_fmu(example_spec, tmp_path / "p.fmu", backend=backend)
+    reg = build_regulator_fmu(example_design, tmp_path / "r.fmu", backend=backend)
+    rng = np.random.default_rng(11)
+    K, loops = 25, []
+    try:
+        for idx in range(25):
+            x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
+            p = FMUInstance(plant, f"p{idx}").open().initialize(
+                0.0, {**{f"x0[{j + 1}]": v for j, v in enumerate(x0)},
+                      **{f"xg0[{j + 1}]": v for j, v in enumerate(xg0)}})
+            r = FMUInstance(reg, f"r{idx}").open().initialize(0.0, {f"xr0[{j + 1}]": v for j, v in enumerate(xr0)})
+            loops.append((p, r, rng.integers(1, 3, size=K), (x0, xg0, xr0), []))
+        for k in range(K):
+            for p, r, sigma, _, got in loops:
+                s = [int(sigma[k])]
+                p.fmu.setInteger(p.refs(["sigma"]), s)
+                r.fmu.setInteger(r.refs(["sigma"]), s)
+                e = p.fmu.getReal(p.refs(["e[1]", "e[2]"]))
+                r.fmu.setReal(r.refs(["e[1]", "e[2]"]), e)
+                p.fmu.setReal(p.refs(["u[1]", "u[2]", "u[3]"]), r.fmu.getReal(r.refs(["u[1]", "u[2]", "u[3]"])))
+                got.append(e)
+                p.fmu.doStep(0.1 * k, 0.1)
+                r.fmu.doStep(0.1 * k, 0.1)
+    finally:
+        for p, r, *_ in loops:
+            p.close()
+            r.close()
+    for _, _, sigma, (x0, xg0, xr0), got in loops:
+        ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
+        np.testing.assert_allclose(np.array(got), ref.e, rtol=0, atol=1e-12)
+
+
+# --- native only: what the binary needs, and a rebuild from sources ---------------------------------
+
+def _native_only(backend):
+    if backend != "native":
+        pytest.skip("native backend only")
+
+
+def test_native_binary_needs_only_libc_and_libm(fmus, backend, tmp_path):
+    _native_only(backend)
+    import zipfile
+
+    nm, readelf = shutil.which("nm"), shutil.which("readelf")
+    if not nm or not readelf:
+        pytest.skip("needs binutils (nm, readelf)")
+    for path in fmus:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            assert len(so) == 1
+            target = tmp_path / Path(so[0]).name
+            target.write_bytes(z.read(so[0]))
+        undefined = subprocess.run([nm, "-D", "--undefined-only", str(target)], capture_output=True, text=True,
+                                   check=True).stdout
+        assert "Py" not in undefined and "python" not in undefined.lower()
+        needed = [line.split("[")[1].rstrip("]") for line in subprocess.run(
+            [readelf, "-d", str(target)], capture_output=True, text=True, check=True).stdout.splitlines()
+            if "(NEEDED)" in line]
+        assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
+        defined = subprocess.run([nm, "-D", "--defined-only", str(target)], capture_output=True, text=True,
+                                 check=True).stdout.split()
+        assert "fmi2DoStep" in defined and "model_step" not in defined  # internals are hidden
+        assert {f"sources/{n}" for n in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
+                                          "buildDescription.xml", "fmi2_glue.c", "model_data.c",
+                                          "model_config.h", "swreg_model.h")} <= set(names)
+
+
+def test_native_sources_compile_without_warnings(fmus, backend, tmp_path):
+    _native_only(backend)
+    import zipfile
+
+    from plant_fmu.fmi.native import compile_flags, find_compiler
+
+    for path in fmus:
+        src = tmp_path / path.stem
+        with zipfile.ZipFile(path) as z:
+            z.extractall(src)
+        files = sorted(str(f) for f in (src / "sources").glob("*.c"))
+        r = subprocess.run(find_compiler() + compile_flags() + ["-Wpedantic", "-Werror", "-I", str(src / "sources"),
+                                                                "-o", str(tmp_path / "x.so")] + files + ["-lm"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+
+
+def test_native_rebuild_from_sources_with_fmpy(fmus, backend, tmp_path, example_spec, example_design, monkeypatch):
+    """fmpy.build.build_platform_binary (CMake) rebuilds the binaries from sources/; same results."""
+    _native_only(backend)
+    import zipfile
+
+    if shutil.which("cmake") is None and not (Path(sys.executable).parent / "cmake").exists():
+        pytest.skip("needs cmake")
+    from fmpy.build import build_platform_binary
+
+    monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    rebuilt = []
+    for path in fmus:
+        unzip = tmp_path / f"{path.stem}_src"
+        with zipfile.ZipFile(path) as z:
+            z.extractall(unzip)
+        so = next((unzip / "binaries" / "linux64").glob("*.so"))
+        so.unlink()
+        (tmp_path / f"{path.stem}_build").mkdir()
+        build_platform_binary(unzip, build_dir=tmp_path / f"{path.stem}_build")
+        assert so.is_file()
+        out = tmp_path / f"{path.stem}_rebuilt.fmu"
+        with zipfile.ZipFile(out, "w") as z:
+            for f in sorted(unzip.rglob("*")):
+                if f.is_file():
+                    z.write(f, f.relative_to(unzip).as_posix())
+        rebuilt.append(out)
+    res = cosimulate(*rebuilt, example_spec.experiment.sigma)
+    assert res.max_abs_difference(simulate_closed_loop(example_spec, example_design)) < 1e-12
+
+
+def test_native_guid_derives_from_content(tmp_path, example_spec, backend):
+    _native_only(backend)
+    from fmpy import read_model_description
+
+    a = build_plant_fmu(example_spec, tmp_path / "a.fmu")
+    b = build_plant_fmu(example_spec, tmp_path / "b.fmu")
+    c = build_plant_fmu(example_spec, tmp_path / "c.fmu", x0=np.ones(6))
+    guids = [read_model_description(str(p)).guid for p in (a, b, c)]
+    assert guids[0] == guids[1] != guids[2]
+
+
+def test_no_compiler_is_a_one_line_error(tmp_path, example_spec, monkeypatch):
+    from plant_fmu.fmi.native import find_compiler
+
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(FMUError, match="--backend pythonfmu needs no compiler"):
+        find_compiler()
+    monkeypatch.delenv("CC")
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(FMUError, match="no C compiler found.*'--backend pythonfmu' needs none"):
+        build_plant_fmu(example_spec, tmp_path / "p.fmu")
+    assert not (tmp_path / "p.fmu").exists()

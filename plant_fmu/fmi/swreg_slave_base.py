@@ -1,0 +1,243 @@
+"""The one pythonfmu slave base shared by swreg's plant, regulator and switching FMUs.
+
+Self-contained at run time: it needs only numpy and pythonfmu (which the FMU
+carries).  The FMU's interface travels in the resource ``swreg_data.json``
+(written from the same declaration as the native backend's), so the slaves
+register exactly the declared variables.  A subclass keeps only its
+equations: :meth:`setup`, :meth:`initialize_state`, :meth:`compute_outputs`,
+:meth:`step` and, for parameter checks, :meth:`check_parameter`.
+
+pythonfmu turns any Python exception into ``fmi2Fatal``, so nothing here
+raises: every fault is logged through the FMU logger and answered as the
+native FMUs answer it where pythonfmu lets a slave choose (a refused step is
+``fmi2Discard``).  A refused *set* cannot return ``fmi2Error`` through
+pythonfmu: it is logged as an error and the value is ignored.
+
+At build time this module is copied into the FMU as
+``swreg_<version>_base.py`` (and the slaves as ``swreg_<version>_<kind>.py``),
+so FMUs of different swreg versions can share one Python process.
+"""
+
+import json
+import math
+import os
+
+import numpy as np
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+DATA_FILE = "swreg_data.json"
+MAX_STEPS = 10 ** 12
+
+
+class SwregSlave(Fmi2Slave):
+    """FMI side of a swreg pythonfmu slave: variables, value store, faults, FMU state."""
+
+    author = "swreg"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        with open(os.path.join(self.resources, DATA_FILE)) as fh:
+            data = json.load(fh)
+        itf = data["interface"]
+        self.description = itf["description"]
+        start, stop, step = itf["default_experiment"]
+        self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)
+        self.Ts = float(step)
+        self.info = itf["variables"]
+        self.v = [0.0 if var["start"] is None else float(var["start"]) for var in self.info]
+        self.slot = {}
+        for var in self.info:
+            self.slot.setdefault(var["group"], []).append(var["vr"])
+        self.slot = {g: slice(vrs[0], vrs[-1] + 1) for g, vrs in self.slot.items()}
+        # value references by type, and the inputs by type: the fast paths of get and set
+        self.vrs_of = {t: frozenset(var["vr"] for var in self.info if var["type"] == t) for t in ("Real", "Integer")}
+        self.inputs_of = {t: frozenset(var["vr"] for var in self.info if var["type"] == t and
+                                       var["causality"] == "input") for t in ("Real", "Integer")}
+        self.vr_sigma = self.slot["sigma"].start
+        self.vr_unset = self.slot["sigma_when_unset"].start if "sigma_when_unset" in self.slot else -1
+        self.samples = 0
+        self.dirty = True
+        self.initialized = False
+        self.terminated = False
+        self.setup(data["model"])
+        for var in self.info:
+            cls = Real if var["type"] == "Real" else Integer
+            kwargs = {"causality": getattr(Fmi2Causality, var["causality"]),
+                      "variability": getattr(Fmi2Variability, var["variability"]),
+                      "description": var["description"], "getter": lambda vr=var["vr"]: self._value(vr)}
+            if var["initial"] is not None:
+                kwargs["initial"] = getattr(Fmi2Initial, var["initial"])
+            if var["start"] is not None and var["causality"] in ("input", "parameter"):
+                kwargs["start"] = var["start"]
+            if var["causality"] in ("input", "parameter"):
+                kwargs["setter"] = lambda value, vr=var["vr"]: None  # sets go through set_real / set_integer
+            self.register_variable(cls(var["name"], **kwargs))
+        self.initialize_state()
+
+    # --- what a model supplies ----------------------------------------------------------------
+    def setup(self, data):
+        """Read the model's data (matrices) from the resource file."""
+
+    def initialize_state(self):
+        """Set the internal state from the parameters."""
+
+    def compute_outputs(self):
+        """Write every output into ``self.v``."""
+
+    def step(self, steps):
+        """Advance ``steps`` samples with the inputs held; return None, or a message when refused."""
+        return None
+
+    def check_parameter(self, vr, value):
+        """None when ``value`` is valid for parameter ``vr``, else a message."""
+        return None
+
+    # --- helpers for models -------------------------------------------------------------------
+    def values(self, group):
+        return self.v[self.slot[group]]
+
+    def put(self, group, values):
+        """Store a numpy vector (or a list of floats) into the variables of ``group``."""
+        self.v[self.slot[group]] = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
+
+    def active_mode(self, n_modes):
+        """The mode in force: sigma, or sigma_when_unset while sigma is 0 (when that names a mode)."""
+        sigma = int(self.v[self.vr_sigma])
+        if sigma == 0:
+            unset = int(self.v[self.vr_unset])
+            return unset if 1 <= unset <= n_modes else sigma
+        return sigma
+
+    # --- value access (never raises) ------------------------------------------------------------
+    def _value(self, vr):
+        if self.dirty:
+            self.compute_outputs()
+            self.dirty = False
+        return self.v[vr]
+
+    def _refuse_set(self, message):
+        self.log(message + "; value ignored", Fmi2Status.error)
+
+    def _set(self, vrs, values, type_name):
+        if self.inputs_of[type_name].issuperset(vrs):  # the fast path: inputs only
+            v = self.v
+            for vr, value in zip(vrs, values):
+                v[vr] = float(value)
+            self.dirty = True
+            return
+        try:
+            for vr, value in zip(vrs, values):
+                var = self.info[vr] if 0 <= vr < len(self.info) else None
+                if var is None or var["type"] != type_name:
+                    self._refuse_set(f"no {type_name} variable has the value reference {vr}")
+                    continue
+                if var["causality"] not in ("input", "parameter"):
+                    what = "an output" if var["causality"] == "output" else "a calculated parameter"
+                    self._refuse_set(f"{var['name']} is {what} and cannot be set")
+                    continue
+                if var["causality"] == "parameter":
+                    if self.initialized:
+                        self._refuse_set(f"{var['name']} is a fixed parameter; it can be set only before "
+                                         "fmi2ExitInitializationMode")
+                        continue
+                    msg = self.check_parameter(vr, value)
+                    if msg is not None:
+                        self._refuse_set(msg)
+                        continue
+                self.v[vr] = float(value)
+                if var["causality"] == "parameter":
+                    self.initialize_state()
+                    self.samples = 0
+            self.dirty = True
+        except Exception as exc:  # noqa: BLE001 - pythonfmu would turn it into fmi2Fatal
+            self.log(f"internal error while setting values: {exc!r}", Fmi2Status.error)
+
+    def _get(self, vrs, type_name, convert):
+        if self.vrs_of[type_name].issuperset(vrs):  # the fast path: every reference valid
+            if self.dirty:
+                self.compute_outputs()
+                self.dirty = False
+            v = self.v
+            return [convert(v[vr]) for vr in vrs]
+        out = []
+        for vr in vrs:
+            var = self.info[vr] if 0 <= vr < len(self.info) else None
+            if var is None or var["type"] != type_name:
+                self.log(f"no {type_name} variable has the value reference {vr}", Fmi2Status.error)
+                out.append(convert(0))
+                continue
+            out.append(convert(self._value(vr)))
+        return out
+
+    def set_real(self, vrs, values):
+        self._set(vrs, values, "Real")
+
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, "Integer")
+
+    def get_real(self, vrs):
+        return self._get(vrs, "Real", float)
+
+    def get_integer(self, vrs):
+        return self._get(vrs, "Integer", int)
+
+    # --- FMI --------------------------------------------------------------------------------------
+    def enter_initialization_mode(self):
+        self.initialize_state()
+        self.samples = 0
+        self.dirty = True
+
+    def exit_initialization_mode(self):
+        self.initialize_state()
+        self.samples = 0
+        self.initialized = True
+        self.dirty = True
+
+    def terminate(self):
+        self.terminated = True
+
+    def do_step(self, current_time, step_size):
+        try:
+            if not self.initialized or self.terminated:
+                self.log("fmi2DoStep is not allowed " + ("after fmi2Terminate" if self.terminated else
+                                                         "before fmi2ExitInitializationMode"), Fmi2Status.error)
+                return False
+            k = step_size / self.Ts if math.isfinite(step_size) else float("nan")
+            steps = int(round(k)) if math.isfinite(k) and 0.5 <= k < MAX_STEPS else 0
+            if steps < 1 or abs(k - steps) > 1e-9 * max(1.0, k):
+                self.log(f"step size {step_size:g} s is not a positive multiple of the sampling time "
+                         f"Ts = {self.Ts:g} s; step refused", Fmi2Status.discard)
+                return False
+            msg = self.step(steps)
+            if msg is not None:
+                self.log(msg, Fmi2Status.discard)
+                return False
+            self.samples += steps
+            self.dirty = True
+            return True
+        except Exception as exc:  # noqa: BLE001 - pythonfmu would turn it into fmi2Fatal
+            self.log(f"internal error in doStep: {exc!r}; step refused", Fmi2Status.error)
+            return False
+
+    def _get_fmu_state(self):
+        return {"v": list(self.v), "s": [float(x) for x in self.s], "samples": int(self.samples),
+                "initialized": self.initialized, "terminated": self.terminated}
+
+    def _set_fmu_state(self, state):
+        self.v = [float(x) for x in state["v"]]
+        self.s = np.array(state["s"], dtype=float)
+        self.samples = int(state["samples"])
+        self.initialized = bool(state["initialized"])
+        self.terminated = bool(state["terminated"])
+        self.dirty = True
+
+    # helpers for the models' messages
+    def finite_inputs(self, group):
+        """None when every input of ``group`` is finite, else the message of a refused step."""
+        values = self.v[self.slot[group]]
+        if all(map(math.isfinite, values)):
+            return None
+        first = self.slot[group].start
+        bad = [f"{self.info[first + j]['name']} = {x}" for j, x in enumerate(values) if not math.isfinite(x)]
+        return f"non-finite input {', '.join(bad)}; step refused"
