@@ -14,10 +14,12 @@ __all__ = ["write_host_config", "HOST_SOURCE"]
 HOST_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi_host.c"
 
 
-def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):
+def write_host_config(plant_fmu, regulator_fmu, sigma, workdir, timing=False):
     """Extract both FMUs into ``workdir`` and write ``host.cfg`` for ``swreg_fmi_host``.
 
-    Returns the config path; the host prints ``k e[1] .. e[p]`` per sample.
+    Returns the config path; the host prints ``k e[1] .. e[p]`` per sample
+    (with ``timing``: only the last sample, then ``ns_per_sample X``, the
+    closed loop's wall time per sample, measured inside the host).
     """
     from fmpy import read_model_description
 
@@ -47,7 +49,7 @@ def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):
     lines += [f"p {len(groups['plant']['e'])}", f"m {len(groups['plant']['u'])}", f"ts {ts!r}",
               line("plant_sigma", "plant", "sigma"), line("plant_e", "plant", "e"), line("plant_u", "plant", "u"),
               line("reg_sigma", "reg", "sigma"), line("reg_e", "reg", "e"), line("reg_u", "reg", "u"),
-              "sigma " + " ".join(str(int(s)) for s in np.asarray(sigma))]
+              "sigma " + " ".join(str(int(s)) for s in np.asarray(sigma))] + (["timing 1"] if timing else [])
     cfg = workdir / "host.cfg"
     cfg.write_text("\n".join(lines) + "\n")
     return cfg

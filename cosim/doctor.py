@@ -1,10 +1,14 @@
-"""What a non-Python FMI host needs to run swreg's (pythonfmu) FMUs.
+"""What a non-Python FMI host needs to run swreg's FMUs.
 
-pythonfmu FMUs run Python inside the host: their binary expects the Python C
-API to be loaded already and starts an interpreter that must find its
-standard library and numpy.  :func:`host_environment` computes, for the
-Python running swreg, the environment lines that make a C program or a
-Modelica/FMI tool able to load the FMUs.
+Native FMUs (the default backend) need nothing: their binary depends only on
+libc and libm, so any importer loads them with no environment at all.
+
+pythonfmu FMUs (``--backend pythonfmu``) run Python inside the host: their
+binary expects the Python C API to be loaded already and starts an
+interpreter that must find its standard library and numpy.
+:func:`host_environment` computes, for the Python running swreg, the
+environment lines that make a C program or a Modelica/FMI tool able to load
+them.
 """
 
 import os
@@ -26,7 +30,7 @@ def _libpython():
 
 
 def host_environment():
-    """The variables to set for a non-Python host, and the problems found.
+    """The variables a non-Python host needs for *pythonfmu* FMUs, and the problems found.
 
     Returns
     -------
@@ -53,12 +57,24 @@ def host_environment():
     return env, problems
 
 
+def _compiler_line():
+    from plant_fmu.exceptions import FMUError
+    from plant_fmu.fmi.native import find_compiler
+
+    try:
+        return f"# native backend (default): C compiler {' '.join(find_compiler())}"
+    except FMUError as exc:
+        return f"# native backend (default): {exc}"
+
+
 def doctor_report():
-    """Text for ``swreg doctor``: the lines to set, and any problem."""
+    """Text for ``swreg doctor``: the compiler for native FMUs, the lines to set for pythonfmu FMUs, any problem."""
     env, problems = host_environment()
     lines = [f"# Python {sys.version.split()[0]} at {sys.executable}",
-             "# Set these in the environment that starts a non-Python FMI host (C program, Modelica tool)",
-             "# before it loads plant.fmu / regulator.fmu / switching.fmu:"]
+             _compiler_line(),
+             "# Native FMUs need nothing from the host: no environment variables, no Python.",
+             "# For pythonfmu FMUs (--backend pythonfmu) only: set these in the environment that starts a",
+             "# non-Python FMI host (C program, Modelica tool) before it loads the FMUs:"]
     lines += [f"export {k}={v}" for k, v in env.items()]
     lines += [f"# problem: {p}" for p in problems]
     if os.name != "posix":

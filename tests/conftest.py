@@ -31,3 +31,17 @@ def example_design(example_spec):
     from regulator_fmu import synthesize
 
     return synthesize(example_spec)
+
+
+@pytest.fixture(scope="module", params=["native", "pythonfmu"])
+def backend(request):
+    """Each FMU backend in turn: the same FMU suite runs on every backend (native skipped without a C compiler)."""
+    if request.param == "native":
+        from plant_fmu import FMUError
+        from plant_fmu.fmi.native import find_compiler
+
+        try:
+            find_compiler()
+        except FMUError:
+            pytest.skip("the native backend needs a C compiler")
+    return request.param

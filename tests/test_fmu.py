@@ -19,21 +19,6 @@ from plant_fmu.fmu import build_plant_fmu
 from regulator_fmu.fmu import build_regulator_fmu
 
 
-BACKENDS = ["native", "pythonfmu"]
-
-
-@pytest.fixture(scope="module", params=BACKENDS)
-def backend(request):
-    if request.param == "native":
-        from plant_fmu.fmi.native import find_compiler
-
-        try:
-            find_compiler()
-        except FMUError:
-            pytest.skip("the native backend needs a C compiler")
-    return request.param
-
-
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory, example_spec, example_design, backend):
     d = tmp_path_factory.mktemp(f"fmus_{backend}")

@@ -20,15 +20,16 @@ EXPECTED_CONNECTIONS = ({("switching", "sigma", "plant", "sigma"), ("switching",
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory, example_spec, example_design):
-    return export_fmus(example_design, example_spec, tmp_path_factory.mktemp("export"))
+def exported(tmp_path_factory, example_spec, example_design, backend):
+    return export_fmus(example_design, example_spec, tmp_path_factory.mktemp(f"export_{backend}"), backend=backend)
 
 
-def test_switching_fmu(tmp_path):
+def test_switching_fmu(tmp_path, backend):
     from fmpy.fmi1 import FMICallException
     from fmpy.validation import validate_fmu
 
-    path = build_switching_fmu({"schedule": [[0, 2], [3, 1]], "samples": 5}, 0.1, tmp_path / "switching.fmu", 2)
+    path = build_switching_fmu({"schedule": [[0, 2], [3, 1]], "samples": 5}, 0.1, tmp_path / "switching.fmu", 2,
+                               backend=backend)
     assert validate_fmu(str(path)) == []
     inst = FMUInstance(path, "sw").open().initialize()
     try:
@@ -94,30 +95,30 @@ def test_libcosim_runs_the_ssp_as_its_transfer_model_says(exported, example_spec
 
 
 @pytest.mark.parametrize("mode", [1, 2])
-def test_libcosim_equals_master_without_switching(tmp_path, example_spec, example_design, mode):
+def test_libcosim_equals_master_without_switching(tmp_path, example_spec, example_design, mode, backend):
     from cosim.libcosim_engine import run_fmus_libcosim
 
     sigma = [mode] * 60
-    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma)
+    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma, backend=backend)
     got = run_fmus_libcosim(fmus["plant.fmu"], fmus["regulator.fmu"], fmus["switching.fmu"], 60, 0.1, 2, 3)
     master = cosimulate(fmus["plant.fmu"], fmus["regulator.fmu"], sigma)
     assert got.max_abs_difference(master) < 1e-12
 
 
-def test_libcosim_one_by_one_with_initial_states(tmp_path, example_spec, example_design):
+def test_libcosim_one_by_one_with_initial_states(tmp_path, example_spec, example_design, backend):
     from cosim.libcosim_engine import libcosim_transfer_model, run_fmus_libcosim
 
     rng = np.random.default_rng(4)
     sigma = rng.integers(1, 3, size=80).tolist()
     x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
-    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma)
+    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma, backend=backend)
     got = run_fmus_libcosim(fmus["plant.fmu"], fmus["regulator.fmu"], fmus["switching.fmu"], 80, 0.1, 2, 3,
                             x0=x0, xg0=xg0, xr0=xr0)
     model = libcosim_transfer_model(example_spec, example_design, sigma, x0, xg0, xr0)
     assert got.max_abs_difference(model) < 1e-12
 
 
-def test_fmpy_ssp_engine_needs_sigma_when_unset(exported, monkeypatch):
+def test_fmpy_ssp_engine_needs_sigma_when_unset(exported, monkeypatch, backend):
     """fmpy's simulate_ssp starts every connection at 0 and transfers values only after a step, so the
     plant's first step gets sigma = 0: refused by default (issue 3's fault semantics)."""
     import fmpy.ssp.simulation as fs
@@ -161,22 +162,50 @@ def test_doctor_lines():
     assert keys == ["export LD_PRELOAD", "export PYTHONHOME", "export PYTHONPATH"]
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
-def test_c_host_equals_master(tmp_path, exported, example_spec):
-    from cosim.c_host import HOST_SOURCE, write_host_config
-    from cosim.doctor import host_environment
+def _c_host(tmp_path):
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("needs a C compiler")
+    from cosim.c_host import HOST_SOURCE
 
     exe = tmp_path / "swreg_fmi_host"
-    subprocess.run(["gcc", "-O2", "-Wall", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True,
+    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True,
                    capture_output=True, text=True, timeout=300)
+    return exe
+
+
+def test_c_host_equals_master(tmp_path, exported, example_spec, backend):
+    """The C host on native FMUs runs with an empty environment (env -i); pythonfmu FMUs need the doctor's lines."""
+    from cosim.c_host import write_host_config
+    from cosim.doctor import host_environment
+
+    exe = _c_host(tmp_path)
     sigma = example_spec.experiment.sigma
     cfg = write_host_config(exported["plant.fmu"], exported["regulator.fmu"], sigma, tmp_path)
-    env, problems = host_environment()
-    assert not problems
-    env["PATH"] = os.environ.get("PATH", "/usr/bin:/bin")  # nothing else from this process
-    r = subprocess.run([str(exe), str(cfg)], capture_output=True, text=True, env=env, timeout=300)
+    if backend == "native":
+        cmd, env = ["env", "-i", str(exe), str(cfg)], None
+    else:
+        env, problems = host_environment()
+        assert not problems
+        env["PATH"] = os.environ.get("PATH", "/usr/bin:/bin")  # nothing else from this process
+        cmd = [str(exe), str(cfg)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     rows = np.array([[float(v) for v in line.split()] for line in r.stdout.strip().splitlines()])
     assert rows.shape == (100, 3) and list(rows[:, 0]) == list(range(100))
     master = cosimulate(exported["plant.fmu"], exported["regulator.fmu"], sigma)
     np.testing.assert_allclose(rows[:, 1:], master.e, rtol=0, atol=1e-12)
+
+
+def test_c_host_cannot_load_pythonfmu_fmus_without_python(tmp_path, exported, example_spec, backend):
+    """What issue 7 measured, kept as a check that the README's advice is still needed: a pythonfmu FMU does not load
+    in a host with an empty environment, and the host says why instead of crashing."""
+    if backend != "pythonfmu":
+        pytest.skip("pythonfmu backend only")
+    from cosim.c_host import write_host_config
+
+    exe = _c_host(tmp_path)
+    cfg = write_host_config(exported["plant.fmu"], exported["regulator.fmu"], example_spec.experiment.sigma,
+                            tmp_path)
+    r = subprocess.run(["env", "-i", str(exe), str(cfg)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "cannot load the FMU binary" in r.stderr and "swreg doctor" in r.stderr

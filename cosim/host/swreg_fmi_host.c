@@ -14,14 +14,17 @@
  *   plant_sigma VR / plant_e VR.. / plant_u VR..
  *   reg_sigma VR / reg_e VR.. / reg_u VR..
  *   sigma S0 S1 ... (one mode per sample)
+ *   timing 1       (optional: print only the last sample, then "ns_per_sample X" for the loop alone)
  * pythonfmu FMUs need libpython preloaded and PYTHONHOME/PYTHONPATH set: see `swreg doctor`.
  * Build: gcc -O2 -o swreg_fmi_host swreg_fmi_host.c -ldl  (the file ships in swreg as cosim/host/)
  */
+#define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 /* The FMI 2.0 types this host needs, declared as the standard defines them. */
 typedef void *fmi2Component;
@@ -94,7 +97,7 @@ static void load(Fmu *f, const char *dir, const char *id, const char *guid, cons
     char path[4096], uri[4200];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
     f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) die("cannot load the FMU binary (is libpython preloaded? see swreg doctor)", dlerror());
+    if (!f->lib) die("cannot load the FMU binary (a pythonfmu FMU needs libpython preloaded: see swreg doctor)", dlerror());
     f->instantiate = (Instantiate)sym(f->lib, "fmi2Instantiate");
     f->setup = (SetupExperiment)sym(f->lib, "fmi2SetupExperiment");
     f->enter_init = (Simple)sym(f->lib, "fmi2EnterInitializationMode");
@@ -124,7 +127,7 @@ int main(int argc, char **argv) {
     FILE *cfg = fopen(argv[1], "r");
     if (!cfg) die("cannot open", argv[1]);
     char pdir[4096] = "", pid[256] = "", pguid[256] = "", rdir[4096] = "", rid[256] = "", rguid[256] = "";
-    int p = 0, m = 0, K = 0;
+    int p = 0, m = 0, K = 0, timing = 0;
     double ts = 0.0;
     fmi2ValueReference ps[1], pe[MAXV], pu[MAXV], rs[1], re[MAXV], ru[MAXV];
     int *sigma = malloc(sizeof(int) * MAXK);
@@ -144,6 +147,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "p")) p = atoi(rest);
         else if (!strcmp(key, "m")) m = atoi(rest);
         else if (!strcmp(key, "ts")) ts = atof(rest);
+        else if (!strcmp(key, "timing")) timing = atoi(rest);
         else if (!strcmp(key, "plant_sigma")) read_list(rest, ps);
         else if (!strcmp(key, "plant_e")) read_list(rest, pe);
         else if (!strcmp(key, "plant_u")) read_list(rest, pu);
@@ -161,6 +165,8 @@ int main(int argc, char **argv) {
     load(&plant, pdir, pid, pguid, "plant");
     load(&reg, rdir, rid, rguid, "regulator");
     double e[MAXV], u[MAXV];
+    struct timespec t_start, t_end;
+    clock_gettime(CLOCK_MONOTONIC, &t_start);
     for (int k = 0; k < K; k++) {
         double t = k * ts; /* from the integer counter, never accumulated */
         fmi2Integer s = sigma[k];
@@ -170,14 +176,20 @@ int main(int argc, char **argv) {
         if (reg.set_real(reg.c, re, p, e) > fmi2Warning) die("fmi2SetReal(e) failed", NULL);
         if (reg.get_real(reg.c, ru, m, u) > fmi2Warning) die("fmi2GetReal(u) failed", NULL);
         if (plant.set_real(plant.c, pu, m, u) > fmi2Warning) die("fmi2SetReal(u) failed", NULL);
-        printf("%d", k);
-        for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
-        printf("\n");
+        if (!timing || k == K - 1) {
+            printf("%d", k);
+            for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
+            printf("\n");
+        }
         if (plant.do_step(plant.c, t, ts, 1) > fmi2Warning || reg.do_step(reg.c, t, ts, 1) > fmi2Warning) {
             fprintf(stderr, "swreg_fmi_host: fmi2DoStep refused at sample %d\n", k);
             return 1;
         }
     }
+    clock_gettime(CLOCK_MONOTONIC, &t_end);
+    if (timing)
+        printf("ns_per_sample %.3f\n",
+               ((double)(t_end.tv_sec - t_start.tv_sec) * 1e9 + (double)(t_end.tv_nsec - t_start.tv_nsec)) / K);
     plant.terminate(plant.c);
     reg.terminate(reg.c);
     plant.free_instance(plant.c);
