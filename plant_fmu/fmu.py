@@ -29,11 +29,7 @@ def plant_interface(spec, x0, xg0, stop_time):
     b = InterfaceBuilder("plant", spec.name, "Discrete-time linear switching plant with exosystem (swreg)")
     b.add("u", m, causality="input", variability="continuous", start=0.0,
           description="plant input {j}, held over each step")
-    b.add("sigma", type="Integer", causality="input", variability="discrete", start=1,
-          description=f"active mode 1..{N} (switching signal)")
-    b.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact", start=0,
-          description="mode to use while sigma is 0, for engines that start their connections at zero "
-                      "(e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")
+    b.add_mode_input(N)
     e = b.add("e", p, causality="output", variability="discrete", initial="calculated",
               description="error (reference minus output), component {j}, at the current sample")
     y = b.add("y", p, causality="output", variability="discrete", initial="calculated",

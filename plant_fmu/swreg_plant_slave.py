@@ -8,14 +8,13 @@ beside ``swreg_<version>_base.py``.
 """
 
 import importlib
-import math
 
 import numpy as np
 
 _base = importlib.import_module(__name__.rsplit("_", 1)[0] + "_base")
 
 
-class SwregPlant(_base.SwregSlave):
+class SwregPlant(_base.SwitchedSlave):
     def setup(self, data):
         self.n_modes = len(data["modes"])
         self.n = len(data["x0"])
@@ -31,16 +30,6 @@ class SwregPlant(_base.SwregSlave):
         self.p = self.out[0].shape[0] // 3
         self.outputs = slice(self.slot["e"].start, self.slot["r"].stop)
 
-    def check_parameter(self, vr, value):
-        name = self.info[vr]["name"]
-        if name == "sigma_when_unset":
-            if not 0 <= value <= self.n_modes:
-                return f"sigma_when_unset = {value} is outside 0..{self.n_modes} (0: off, else a mode)"
-            return None
-        if not math.isfinite(value):
-            return f"{name} = {value}: initial states must be finite numbers"
-        return None
-
     def initialize_state(self):
         self.s = np.array(self.values("x0") + self.values("xg0"), dtype=float)
 
@@ -54,12 +43,9 @@ class SwregPlant(_base.SwregSlave):
 
     def step(self, steps):
         i = self.active_mode(self.n_modes)
-        if not 1 <= i <= self.n_modes:
-            return f"sigma = {int(self.v[self.slot['sigma'].start])} is outside the modes 1..{self.n_modes}; " \
-                   "step refused"
-        bad = self.finite_inputs("u")
-        if bad is not None:
-            return bad
+        refused = self.step_refusal(i, "u")
+        if refused is not None:
+            return refused
         phi, gu = self.phi[i - 1], self.gam[i - 1] @ np.array(self.values("u"))
         s = self.s
         for _ in range(steps):

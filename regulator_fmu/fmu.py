@@ -32,11 +32,7 @@ def regulator_interface(design, xr0, stop_time):
                          "Switching regulator synthesized by swreg (geometric approach, quadratic stability)")
     es = b.add("e", design.p, causality="input", variability="continuous", start=0.0,
                description="error input {j} (reference minus output), held over each step")
-    b.add("sigma", type="Integer", causality="input", variability="discrete", start=1,
-          description=f"active mode 1..{design.n_modes} (switching signal)")
-    b.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact", start=0,
-          description="mode to use while sigma is 0, for engines that start their connections at zero "
-                      "(e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")
+    b.add_mode_input(design.n_modes)
     us = b.add("u", design.m, causality="output", variability="discrete", initial="calculated",
                description="control output {j} at the current sample")
     xrs = b.add("xr0", design.nr, causality="parameter", variability="fixed", initial="exact", start=list(xr0),

@@ -7,14 +7,13 @@ beside ``swreg_<version>_base.py``.
 """
 
 import importlib
-import math
 
 import numpy as np
 
 _base = importlib.import_module(__name__.rsplit("_", 1)[0] + "_base")
 
 
-class SwregRegulator(_base.SwregSlave):
+class SwregRegulator(_base.SwitchedSlave):
     def setup(self, data):
         self.n_modes = len(data["modes"])
         self.N = [np.array(md["N"], dtype=float) for md in data["modes"]]
@@ -24,16 +23,6 @@ class SwregRegulator(_base.SwregSlave):
         self.feedthrough = any(np.any(K) for K in self.K)
         self.s = np.zeros(len(data["xr0"]))
         self.m = self.L[0].shape[0]
-
-    def check_parameter(self, vr, value):
-        name = self.info[vr]["name"]
-        if name == "sigma_when_unset":
-            if not 0 <= value <= self.n_modes:
-                return f"sigma_when_unset = {value} is outside 0..{self.n_modes} (0: off, else a mode)"
-            return None
-        if not math.isfinite(value):
-            return f"{name} = {value}: initial states must be finite numbers"
-        return None
 
     def initialize_state(self):
         self.s = np.array(self.values("xr0"), dtype=float)
@@ -49,12 +38,9 @@ class SwregRegulator(_base.SwregSlave):
 
     def step(self, steps):
         i = self.active_mode(self.n_modes)
-        if not 1 <= i <= self.n_modes:
-            return f"sigma = {int(self.v[self.slot['sigma'].start])} is outside the modes 1..{self.n_modes}; " \
-                   "step refused"
-        bad = self.finite_inputs("e")
-        if bad is not None:
-            return bad
+        refused = self.step_refusal(i, "e")
+        if refused is not None:
+            return refused
         N, me = self.N[i - 1], self.M[i - 1] @ np.array(self.values("e"))
         s = self.s
         for _ in range(steps):

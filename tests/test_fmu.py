@@ -499,7 +499,7 @@ def test_native_binary_needs_only_libc_and_libm(fmus, backend, tmp_path):
                                  check=True).stdout.split()
         assert "fmi2DoStep" in defined and "model_step" not in defined  # internals are hidden
         assert {f"sources/{n}" for n in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
-                                          "buildDescription.xml", "fmi2_glue.c", "model_data.c",
+                                          "buildDescription.xml", "fmi2_glue.c", "model_data.c", "swreg_switched.h",
                                           "model_config.h", "swreg_model.h")} <= set(names)
 
 

@@ -173,6 +173,14 @@ class InterfaceBuilder:
                                        description=description.format(j=j + 1), group=group))
         return names
 
+    def add_mode_input(self, n_modes):
+        """The switching signal's input ``sigma`` and the parameter ``sigma_when_unset`` of a switched model."""
+        self.add("sigma", type="Integer", causality="input", variability="discrete", start=1,
+                 description=f"active mode 1..{n_modes} (switching signal)")
+        self.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact",
+                 start=0, description="mode to use while sigma is 0, for engines that start their connections at "
+                                      "zero (e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")
+
     def build(self, default_experiment):
         return Interface(kind=self.kind, model_name=self.model_name, description=self.description,
                          variables=tuple(self._vars), outputs=dict(self.outputs),

@@ -155,7 +155,7 @@ def _guid(model, version_tag):
                          "interface": model.interface.to_dict(), "defines": model.defines,
                          "arrays": {k: [float(x) for x in v] for k, v in model.arrays.items()}},
                         sort_keys=True).encode())
-    for path in (C_DIR / "swreg_model.h", C_DIR / fmi2.GLUE, Path(model.c_source)):
+    for path in sorted(C_DIR.glob("*.h")) + [C_DIR / fmi2.GLUE, Path(model.c_source)]:
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(GUID_NAMESPACE, h.hexdigest())) + "}"
 
@@ -168,7 +168,8 @@ def write_sources(model, sources_dir, guid, version=fmi2):
     c_files = [version.GLUE, model_c, "model_data.c"]
     shutil.copyfile(C_DIR / version.GLUE, sources_dir / version.GLUE)
     shutil.copyfile(model.c_source, sources_dir / model_c)
-    shutil.copyfile(C_DIR / "swreg_model.h", sources_dir / "swreg_model.h")
+    for header in sorted(C_DIR.glob("*.h")):  # swreg_model.h and the helpers the model files share
+        shutil.copyfile(header, sources_dir / header.name)
     for header in _fmi_headers(version):
         shutil.copyfile(header, sources_dir / header.name)
     (sources_dir / "model_config.h").write_text(_config_header(model, guid))

@@ -241,3 +241,25 @@ class SwregSlave(Fmi2Slave):
         first = self.slot[group].start
         bad = [f"{self.info[first + j]['name']} = {x}" for j, x in enumerate(values) if not math.isfinite(x)]
         return f"non-finite input {', '.join(bad)}; step refused"
+
+
+class SwitchedSlave(SwregSlave):
+    """What the switched models (plant, regulator) share: ``n_modes``, the parameter checks, the step checks."""
+
+    n_modes = 0
+
+    def check_parameter(self, vr, value):
+        name = self.info[vr]["name"]
+        if name == "sigma_when_unset":
+            if not 0 <= value <= self.n_modes:
+                return f"sigma_when_unset = {value} is outside 0..{self.n_modes} (0: off, else a mode)"
+            return None
+        if not math.isfinite(value):
+            return f"{name} = {value}: initial states must be finite numbers"
+        return None
+
+    def step_refusal(self, mode, inputs):
+        """None when ``mode`` is a mode and every input of group ``inputs`` is finite, else the message."""
+        if not 1 <= mode <= self.n_modes:
+            return f"sigma = {int(self.v[self.vr_sigma])} is outside the modes 1..{self.n_modes}; step refused"
+        return self.finite_inputs(inputs)

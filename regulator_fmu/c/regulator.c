@@ -8,31 +8,13 @@
  * Matrices are row-major per mode, generated into model_data.c.
  */
 #include <math.h>
-#include <stdio.h>
 
 #include "swreg_model.h"
-
-static int active_mode(const ModelState *st) {
-    int sigma = (int)st->v[VR_sigma];
-    int unset = (int)st->v[VR_sigma_when_unset];
-    if (sigma == 0 && unset >= 1 && unset <= N_MODES) return unset;
-    return sigma;
-}
+#include "swreg_switched.h"
 
 int model_check_parameter(const ModelState *st, int vr, double value, char *msg, size_t len) {
     (void)st;
-    if (vr == VR_sigma_when_unset) {
-        if (value < 0 || value > N_MODES) {
-            snprintf(msg, len, "sigma_when_unset = %d is outside 0..%d (0: off, else a mode)", (int)value, N_MODES);
-            return 1;
-        }
-        return 0;
-    }
-    if (!isfinite(value)) {
-        snprintf(msg, len, "%s = %g: initial states must be finite numbers", swreg_variables[vr].name, value);
-        return 1;
-    }
-    return 0;
+    return swreg_check_switched_parameter(vr, value, msg, len);
 }
 
 void model_initialize(ModelState *st) {
@@ -41,7 +23,7 @@ void model_initialize(ModelState *st) {
 }
 
 void model_outputs(ModelState *st) {
-    int i = active_mode(st);
+    int i = swreg_active_mode(st);
     const double *xr = st->s, *e = st->v + VR_e;
     for (int j = 0; j < NU; j++) {
         if (i < 1 || i > N_MODES) {
@@ -59,18 +41,8 @@ void model_outputs(ModelState *st) {
 }
 
 int model_step(ModelState *st, long long steps, char *msg, size_t len) {
-    int i = active_mode(st);
-    if (i < 1 || i > N_MODES) {
-        snprintf(msg, len, "sigma = %d is outside the modes 1..%d; step refused", (int)st->v[VR_sigma], N_MODES);
-        return 1;
-    }
-    for (int j = 0; j < NP; j++) {
-        if (!isfinite(st->v[VR_e + j])) {
-            snprintf(msg, len, "non-finite input %s = %g; step refused", swreg_variables[VR_e + j].name,
-                     st->v[VR_e + j]);
-            return 1;
-        }
-    }
+    int i = swreg_active_mode(st);
+    if (swreg_check_step(st, i, VR_e, NP, msg, len)) return 1;
     const double *N = swreg_N + (size_t)(i - 1) * NR * NR, *M = swreg_M + (size_t)(i - 1) * NR * NP;
     const double *e = st->v + VR_e;
     double *xr = st->s;
