@@ -42,6 +42,7 @@ class FMUInstance:
     unzipdir: str = None
     vr: dict = field(default_factory=dict)
     log: list = field(default_factory=list)
+    call_logger: object = None
     _callbacks: object = None
     _instantiated: bool = False
     _initialized: bool = False
@@ -80,7 +81,8 @@ class FMUInstance:
             pass
         self._callbacks = (cb, logger)  # keep the ctypes callbacks alive
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name,
+                             fmiCallLogger=self.call_logger)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self._instantiated = True
         return self
@@ -294,7 +296,7 @@ class _Loop:
 
 
 def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=0.0, step=None,
-               progress=True):
+               progress=True, fmi_call_logger=None):
     """Co-simulate a plant FMU and a regulator FMU under a switching signal.
 
     Parameters
@@ -315,6 +317,10 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         Communication step; defaults to the FMUs' ``Ts``.
     progress : bool
         Show a progress bar on a terminal for long runs.
+    fmi_call_logger : callable, optional
+        Called with a line for every FMI call (fmpy's ``fmiCallLogger``); the
+        loop then runs through fmpy's logging wrappers (slower, same results
+        to the bit).
 
     Returns
     -------
@@ -339,8 +345,8 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
             if "schedule" in sigma else parse_sigma(sigma)
     else:
         sigma = parse_sigma(list(np.asarray(sigma).tolist()))
-    plant = FMUInstance(Path(plant_fmu), "plant")
-    reg = FMUInstance(Path(regulator_fmu), "regulator")
+    plant = FMUInstance(Path(plant_fmu), "plant", call_logger=fmi_call_logger)
+    reg = FMUInstance(Path(regulator_fmu), "regulator", call_logger=fmi_call_logger)
     loop = None
     try:
         for inst in (plant, reg):

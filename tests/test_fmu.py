@@ -572,3 +572,38 @@ def test_no_compiler_is_a_one_line_error(tmp_path, example_spec, monkeypatch):
     with pytest.raises(FMUError, match="no C compiler found.*'--backend pythonfmu' needs none"):
         build_plant_fmu(example_spec, tmp_path / "p.fmu")
     assert not (tmp_path / "p.fmu").exists()
+
+
+def test_fast_loop_equals_fmpy_wrappers_to_the_bit(fmus, example_spec):
+    """The master's prepared-buffer loop and the same loop through fmpy's logging wrappers give identical bits,
+    and the logged calls follow the documented order per sample."""
+    rng = np.random.default_rng(5)
+    sigma = rng.integers(1, 3, size=60)
+    calls = []
+    fast = cosimulate(*fmus, sigma)
+    logged = cosimulate(*fmus, sigma, fmi_call_logger=calls.append)
+    for col in ("time", "sigma", "e", "y", "r", "u"):
+        assert np.array_equal(getattr(fast, col), getattr(logged, col)), col
+    loop = [c.split("(")[0] for c in calls if c.split("(")[0] in ("fmi2SetInteger", "fmi2GetReal", "fmi2SetReal",
+                                                                   "fmi2DoStep")]
+    per_sample = ["fmi2SetInteger", "fmi2SetInteger", "fmi2GetReal", "fmi2SetReal", "fmi2GetReal", "fmi2SetReal",
+                  "fmi2DoStep", "fmi2DoStep"]
+    assert loop[-8 * 60:] == per_sample * 60
+
+
+def test_pythonfmu_modules_are_versioned(tmp_path, example_spec, example_design, monkeypatch):
+    """pythonfmu FMUs of two swreg versions share one process: each runs its own, versioned modules."""
+    import plant_fmu
+    from plant_fmu.fmi.pythonfmu_backend import module_names
+
+    old = build_plant_fmu(example_spec, tmp_path / "old.fmu", backend="pythonfmu")
+    monkeypatch.setattr(plant_fmu, "__version__", "9.9.9")
+    assert module_names("plant") == ("swreg_v9_9_9_plant", "swreg_v9_9_9_base")
+    new = build_plant_fmu(example_spec, tmp_path / "new.fmu", backend="pythonfmu")
+    reg = build_regulator_fmu(example_design, tmp_path / "reg.fmu", backend="pythonfmu")
+    monkeypatch.undo()
+    ref = simulate_closed_loop(example_spec, example_design)
+    for plant in (old, new):
+        assert cosimulate(plant, reg, example_spec.experiment.sigma).max_abs_difference(ref) < 1e-12
+    assert {"swreg_v9_9_9_plant", "swreg_v9_9_9_base", f"swreg_v{plant_fmu.__version__.replace('.', '_')}_plant"} \
+        <= set(sys.modules)
