@@ -607,3 +607,34 @@ def test_pythonfmu_modules_are_versioned(tmp_path, example_spec, example_design,
         assert cosimulate(plant, reg, example_spec.experiment.sigma).max_abs_difference(ref) < 1e-12
     assert {"swreg_v9_9_9_plant", "swreg_v9_9_9_base", f"swreg_v{plant_fmu.__version__.replace('.', '_')}_plant"} \
         <= set(sys.modules)
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
+    """tests/c/fault_host.c drives the native FMU through wrong calls and bad arguments (wrong GUID, calls in the
+    wrong state, non-settable variables, bad step sizes, NaN, corrupt FMU states): each answered with the expected
+    status and a logged message; under valgrind (when installed) with no memory error."""
+    _native_only(backend)
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from plant_fmu.fmi.native import find_compiler
+
+    unzip = tmp_path / "fmu"
+    with zipfile.ZipFile(fmus[which]) as z:
+        z.extractall(unzip)
+    md = read_model_description(str(fmus[which]))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    names = (("u[1]", "e[1]", "x0[1]", "Ts") if which == 0 else ("e[1]", "u[1]", "xr0[1]", "Ts"))
+    exe = tmp_path / "fault_host"
+    r = subprocess.run(find_compiler() + ["-Wall", "-Wextra", "-Werror", "-g", "-I", str(unzip / "sources"), "-o",
+                                          str(exe), str(Path(__file__).parent / "c" / "fault_host.c"), "-ldl", "-lm"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    cmd = [str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid] + [str(vr[n]) for n in names]
+    if shutil.which("valgrind"):
+        cmd = ["valgrind", "-q", "--error-exitcode=9"] + cmd
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("\nok ") >= 30 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")

@@ -1,0 +1,136 @@
+/*
+ * fault_host.c: drives one of swreg's native FMI 2.0 FMUs through wrong calls and bad arguments, checking that
+ * each is answered with the expected status and a logged message, never a crash.  Built and run (optionally under
+ * valgrind) by tests/test_fmu.py.   Usage: fault_host UNZIPDIR MODEL_IDENTIFIER GUID VR_REAL_INPUT VR_REAL_OUTPUT
+ * VR_REAL_PARAMETER VR_CALCULATED_PARAMETER
+ * Prints one line per check, "ok NAME" or "FAIL NAME ...", and exits 1 when any check failed.
+ */
+#include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+
+static int failures = 0, logged = 0;
+static char last[1024];
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
+    (void)env;
+    (void)name;
+    (void)status;
+    (void)category;
+    va_list ap;
+    va_start(ap, message);
+    vsnprintf(last, sizeof last, message, ap);
+    va_end(ap);
+    logged++;
+}
+
+static void check(const char *name, int status, int expected, int must_log, int before) {
+    int ok = status == expected && (!must_log || logged > before);
+    printf("%s %s (status %d, expected %d)%s%s\n", ok ? "ok" : "FAIL", name, status, expected,
+           must_log ? ": " : "", must_log ? last : "");
+    if (!ok) failures++;
+}
+
+#define LOAD(T, name) T name = (T)dlsym(lib, #name)
+
+int main(int argc, char **argv) {
+    if (argc != 8) return 2;
+    char path[4096], uri[4200];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", argv[1], argv[2]);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { printf("FAIL dlopen %s\n", dlerror()); return 1; }
+    LOAD(fmi2InstantiateTYPE *, fmi2Instantiate);
+    LOAD(fmi2FreeInstanceTYPE *, fmi2FreeInstance);
+    LOAD(fmi2SetupExperimentTYPE *, fmi2SetupExperiment);
+    LOAD(fmi2EnterInitializationModeTYPE *, fmi2EnterInitializationMode);
+    LOAD(fmi2ExitInitializationModeTYPE *, fmi2ExitInitializationMode);
+    LOAD(fmi2TerminateTYPE *, fmi2Terminate);
+    LOAD(fmi2GetRealTYPE *, fmi2GetReal);
+    LOAD(fmi2SetRealTYPE *, fmi2SetReal);
+    LOAD(fmi2SetBooleanTYPE *, fmi2SetBoolean);
+    LOAD(fmi2DoStepTYPE *, fmi2DoStep);
+    LOAD(fmi2GetFMUstateTYPE *, fmi2GetFMUstate);
+    LOAD(fmi2FreeFMUstateTYPE *, fmi2FreeFMUstate);
+    LOAD(fmi2DeSerializeFMUstateTYPE *, fmi2DeSerializeFMUstate);
+    LOAD(fmi2SerializedFMUstateSizeTYPE *, fmi2SerializedFMUstateSize);
+    LOAD(fmi2SerializeFMUstateTYPE *, fmi2SerializeFMUstate);
+    LOAD(fmi2SetFMUstateTYPE *, fmi2SetFMUstate);
+    LOAD(fmi2GetDirectionalDerivativeTYPE *, fmi2GetDirectionalDerivative);
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    snprintf(uri, sizeof uri, "file://%s/resources", argv[1]);
+    fmi2ValueReference in = (fmi2ValueReference)atoi(argv[4]), out = (fmi2ValueReference)atoi(argv[5]);
+    fmi2ValueReference par = (fmi2ValueReference)atoi(argv[6]), calc = (fmi2ValueReference)atoi(argv[7]);
+    fmi2ValueReference bad = 100000;
+    double v = 1.0, nan = NAN;
+    int b;
+
+    b = logged;
+    fmi2Component none = fmi2Instantiate("x", fmi2CoSimulation, "{wrong-guid}", uri, &cb, 0, 0);
+    check("wrong GUID gives no instance", none == NULL, 1, 1, b);
+    b = logged;
+    none = fmi2Instantiate("x", fmi2ModelExchange, argv[3], uri, &cb, 0, 0);
+    check("model exchange gives no instance", none == NULL, 1, 1, b);
+    none = fmi2Instantiate("", fmi2CoSimulation, argv[3], uri, &cb, 0, 0);
+    check("empty instance name gives no instance", none == NULL, 1, 0, 0);
+    check("null component is an error", fmi2DoStep(NULL, 0.0, 0.1, 1), fmi2Error, 0, 0);
+
+    fmi2Component c = fmi2Instantiate("fault", fmi2CoSimulation, argv[3], uri, &cb, 0, 0);
+    if (!c) { printf("FAIL instantiate\n"); return 1; }
+    b = logged; check("getReal before initialization", fmi2GetReal(c, &out, 1, &v), fmi2Error, 1, b);
+    b = logged; check("doStep before initialization", fmi2DoStep(c, 0.0, 0.1, 1), fmi2Error, 1, b);
+    b = logged; check("exit before enter initialization", fmi2ExitInitializationMode(c), fmi2Error, 1, b);
+    fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0);
+    fmi2EnterInitializationMode(c);
+    b = logged; check("NaN initial state", fmi2SetReal(c, &par, 1, &nan), fmi2Error, 1, b);
+    check("exit initialization", fmi2ExitInitializationMode(c), fmi2OK, 0, 0);
+    b = logged; check("set of an output", fmi2SetReal(c, &out, 1, &v), fmi2Error, 1, b);
+    b = logged; check("set of Ts", fmi2SetReal(c, &calc, 1, &v), fmi2Error, 1, b);
+    b = logged; check("set of a parameter after initialization", fmi2SetReal(c, &par, 1, &v), fmi2Error, 1, b);
+    b = logged; check("unknown value reference", fmi2GetReal(c, &bad, 1, &v), fmi2Error, 1, b);
+    b = logged; check("null value array", fmi2GetReal(c, &out, 1, NULL), fmi2Error, 1, b);
+    fmi2Boolean t = fmi2True;
+    b = logged; check("a Boolean that does not exist", fmi2SetBoolean(c, &in, 1, &t), fmi2Error, 1, b);
+    b = logged; check("directional derivative", fmi2GetDirectionalDerivative(c, &out, 1, &in, 1, &v, &v), fmi2Error, 1, b);
+    double bad_steps[] = {0.0, -0.1, 0.15, NAN, INFINITY, -INFINITY, 1e300, 1e-300};
+    for (size_t k = 0; k < sizeof bad_steps / sizeof bad_steps[0]; k++) {
+        b = logged;
+        check("bad step size", fmi2DoStep(c, 0.0, bad_steps[k], 1), fmi2Discard, 1, b);
+    }
+    b = logged; check("NaN input", fmi2SetReal(c, &in, 1, &nan), fmi2OK, 0, b);
+    b = logged; check("step with a NaN input", fmi2DoStep(c, 0.0, 0.1, 1), fmi2Discard, 1, b);
+    v = 0.0;
+    fmi2SetReal(c, &in, 1, &v);
+    check("a good step after the refusals", fmi2DoStep(c, 0.0, 0.1, 1), fmi2OK, 0, 0);
+    fmi2Byte junk[16] = {0};
+    fmi2FMUstate s = NULL;
+    b = logged; check("deserialize junk", fmi2DeSerializeFMUstate(c, junk, sizeof junk, &s), fmi2Error, 1, b);
+    fmi2GetFMUstate(c, &s);
+    size_t size = 0;
+    fmi2SerializedFMUstateSize(c, s, &size);
+    fmi2Byte *blob = malloc(size);
+    fmi2SerializeFMUstate(c, s, blob, size);
+    fmi2FMUstate s2 = NULL;
+    check("deserialize a valid state", fmi2DeSerializeFMUstate(c, blob, size, &s2), fmi2OK, 0, 0);
+    blob[0] ^= 0x55;
+    fmi2FMUstate s3 = NULL;
+    b = logged; check("deserialize a corrupted header", fmi2DeSerializeFMUstate(c, blob, size, &s3), fmi2Error, 1, b);
+    check("set a state", fmi2SetFMUstate(c, s2), fmi2OK, 0, 0);
+    b = logged; check("set a null state", fmi2SetFMUstate(c, NULL), fmi2Error, 1, b);
+    fmi2FreeFMUstate(c, &s);
+    fmi2FreeFMUstate(c, &s2);
+    free(blob);
+    check("terminate", fmi2Terminate(c), fmi2OK, 0, 0);
+    b = logged; check("doStep after terminate", fmi2DoStep(c, 0.1, 0.1, 1), fmi2Error, 1, b);
+    b = logged; check("terminate twice", fmi2Terminate(c), fmi2Error, 1, b);
+    fmi2FreeInstance(c);
+    fmi2FreeInstance(NULL);
+    dlclose(lib);
+    printf("%d failed\n", failures);
+    return failures ? 1 : 0;
+}
