@@ -20,6 +20,51 @@ def where_text(name, mode=None, kind="matrix"):
     return text
 
 
+def _is_number(v):
+    return isinstance(v, (numbers.Real, np.number)) and not isinstance(v, (bool, np.bool_))
+
+
+def _describe(v):
+    """JSON-like wording for a non-number entry."""
+    if v is None:
+        return "null"
+    if isinstance(v, (bool, np.bool_)):
+        return f"the boolean {'true' if v else 'false'}"
+    if isinstance(v, str):
+        return f"the string {v!r} (numbers must not be quoted)"
+    return f"a {type(v).__name__} {v!r}"
+
+
+def _first_non_number(value, index=()):
+    """``(index, entry)`` of the first entry of nested lists that is not a real number, else ``None``."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf":
+            return None
+        if value.dtype.kind == "b" and value.size:
+            return index + (0,) * value.ndim, bool(value.flat[0])
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        for k, item in enumerate(value):
+            found = _first_non_number(item, index + (k,))
+            if found is not None:
+                return found
+        return None
+    return None if _is_number(value) else (index, value)
+
+
+def _position(index, matrix):
+    if matrix and len(index) == 2:
+        return f"at row {index[0] + 1}, column {index[1] + 1}"
+    return "at position " + ", ".join(str(i + 1) for i in index)
+
+
+def _check_entries(value, where, matrix):
+    found = _first_non_number(value)
+    if found is not None:
+        index, entry = found
+        raise SpecTypeError(f"{where} has a non-number entry {_position(index, matrix)}: {_describe(entry)}")
+
+
 def as_matrix(value, name, *, mode=None, rows=None, cols=None, error=SpecError):
     """Convert ``value`` to a finite 2-D float array and check its shape.
 
@@ -57,6 +102,7 @@ def as_matrix(value, name, *, mode=None, rows=None, cols=None, error=SpecError):
         lengths = {len(r) for r in value}
         if len(lengths) > 1:
             raise error(f"{where} has rows of different lengths {sorted(lengths)}")
+    _check_entries(value, where, matrix=True)
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -82,8 +128,11 @@ def as_vector(value, name, *, size=None, error=SpecError):
     where = where_text(name, kind="vector")
     if isinstance(value, (str, bytes, dict)) or value is None:
         raise SpecTypeError(f"{where} must be a list of numbers; got {type(value).__name__}")
+    if isinstance(value, (bool, np.bool_)):
+        raise SpecTypeError(f"{where} must be a list of numbers; got {_describe(value)}")
     if isinstance(value, numbers.Number):
         value = [value]
+    _check_entries(value, where, matrix=False)
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -6,6 +6,8 @@ values, ``TypeError`` for values of the wrong kind), so ``except ValueError``
 keeps working in code that does not know swreg.
 """
 
+import os
+
 __all__ = [
     "SwregError",
     "SpecError",
@@ -15,6 +17,8 @@ __all__ = [
     "SolverError",
     "FMUError",
     "SimulationError",
+    "OutputError",
+    "debug_enabled",
 ]
 
 
@@ -60,3 +64,17 @@ class FMUError(SwregError, ValueError):
 
 class SimulationError(SwregError, ValueError):
     """A simulation or co-simulation could not be run with the given inputs."""
+
+
+class OutputError(SwregError, ValueError):
+    """An output file or folder cannot be written (exists already, folder missing or read-only, ...)."""
+
+
+def debug_enabled():
+    """True when ``SWREG_DEBUG`` is set to anything but empty or ``0``.
+
+    Code that turns a foreign exception into a :class:`SwregError` chains the
+    cause only then (``raise SwregError(...) from (exc if debug_enabled() else None)``),
+    so a user sees one line and a developer sees the cause.
+    """
+    return os.environ.get("SWREG_DEBUG", "") not in ("", "0")

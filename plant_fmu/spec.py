@@ -29,6 +29,7 @@ import numpy as np
 
 from ._checks import as_matrix, as_vector
 from .exceptions import SpecError, SpecTypeError
+from .signals import as_sigma, schedule_to_sigma
 
 __all__ = [
     "Mode",
@@ -44,7 +45,6 @@ __all__ = [
 _TOP_FIELDS = {"name", "description", "conventions", "sampling_time_s", "modes", "experiment", "published"}
 _MODE_FIELDS = {"A", "B", "C", "Ag", "Eg", "D"}
 _EXPERIMENT_FIELDS = {"samples", "time_span_s", "sigma", "initial_state"}
-_SIGMA_FIELDS = {"rule", "per_sample", "schedule"}
 _INITIAL_FIELDS = {"note", "x0", "xg0", "xr0"}
 
 
@@ -128,49 +128,6 @@ class Experiment:
         return None if self.sigma is None else int(self.sigma.shape[0])
 
 
-def schedule_to_sigma(schedule, samples, n_modes=None):
-    """Expand a schedule ``[[first_sample, mode], ...]`` to a per-sample signal.
-
-    Parameters
-    ----------
-    schedule : sequence of (int, int)
-        Switching instants (sample indices, the first must be 0) and the mode
-        active from there on; instants strictly increasing.
-    samples : int
-        Length of the result.
-    n_modes : int, optional
-        When given, modes are checked to lie in ``1..n_modes``.
-
-    Returns
-    -------
-    ndarray of int, shape (samples,)
-    """
-    if not isinstance(schedule, (list, tuple)) or len(schedule) == 0:
-        raise SpecError("sigma schedule must be a non-empty list of [first_sample, mode] pairs")
-    samples = _positive_int(samples, "number of samples")
-    out = np.empty(samples, dtype=int)
-    prev = -1
-    pairs = []
-    for j, item in enumerate(schedule):
-        if not isinstance(item, (list, tuple)) or len(item) != 2:
-            raise SpecError(f"sigma schedule entry {j + 1} must be a pair [first_sample, mode]; got {item!r}")
-        k, mode = item
-        if not _is_int(k) or not _is_int(mode):
-            raise SpecError(f"sigma schedule entry {j + 1} must hold two integers; got {item!r}")
-        if j == 0 and k != 0:
-            raise SpecError(f"sigma schedule must start at sample 0; its first entry starts at {k}")
-        if k <= prev:
-            raise SpecError(f"sigma schedule instants must increase; entry {j + 1} starts at {k} after {prev}")
-        if k >= samples:
-            raise SpecError(f"sigma schedule entry {j + 1} starts at sample {k}, past the last sample {samples - 1}")
-        pairs.append((int(k), int(mode)))
-        prev = k
-    for j, (k, mode) in enumerate(pairs):
-        end = pairs[j + 1][0] if j + 1 < len(pairs) else samples
-        out[k:end] = mode
-    return _check_sigma(out, n_modes)
-
-
 def _is_int(v):
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
@@ -181,55 +138,24 @@ def _positive_int(v, what):
     return int(v)
 
 
-def _check_sigma(sigma, n_modes):
-    if n_modes is not None:
-        bad = np.flatnonzero((sigma < 1) | (sigma > n_modes))
-        if bad.size:
-            k = int(bad[0])
-            raise SpecError(
-                f"sigma at sample {k} is {int(sigma[k])}, outside the modes 1..{n_modes}"
-                + (f" ({bad.size} samples out of range)" if bad.size > 1 else "")
-            )
-    return sigma
-
-
 def parse_sigma(value, n_modes=None, samples=None):
-    """Read a switching signal in any accepted form.
+    """Read a switching signal in any accepted form (see :func:`plant_fmu.signals.as_sigma`).
 
     Parameters
     ----------
-    value : list of int, or dict
-        A per-sample list, ``{"per_sample": [...], "rule": "..."}`` or
-        ``{"schedule": [[k0, mode], ...]}`` (needs ``samples``).
+    value : list of int, ndarray, dict or str
+        A per-sample list, ``{"per_sample": [...], "rule": "..."}``,
+        ``{"schedule": [[k0, mode], ...], "samples": K}`` or a text form.
     n_modes : int, optional
         Number of modes, to check the range.
     samples : int, optional
-        Expected length (required for a schedule).
+        Expected length (required for a schedule without its own ``samples``).
 
     Returns
     -------
     ndarray of int
     """
-    if isinstance(value, dict):
-        _unknown(value, _SIGMA_FIELDS, "experiment.sigma")
-        if "per_sample" in value and "schedule" in value:
-            raise SpecError("experiment.sigma has both 'per_sample' and 'schedule'; give one")
-        if "schedule" in value:
-            if samples is None:
-                raise SpecError("experiment.sigma 'schedule' needs experiment.samples")
-            return schedule_to_sigma(value["schedule"], samples, n_modes)
-        if "per_sample" not in value:
-            raise SpecError("experiment.sigma must have 'per_sample' or 'schedule'")
-        value = value["per_sample"]
-    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) == 0:
-        raise SpecError("sigma must be a non-empty list of mode numbers, one per sample")
-    for k, v in enumerate(value):
-        if not (_is_int(v) or (isinstance(v, np.integer))):
-            raise SpecError(f"sigma at sample {k} must be an integer mode number; got {v!r}")
-    sigma = np.asarray(value, dtype=int)
-    if samples is not None and sigma.shape[0] != samples:
-        raise SpecError(f"sigma has {sigma.shape[0]} samples; experiment.samples is {samples}")
-    return _check_sigma(sigma, n_modes)
+    return as_sigma(value, n_modes, samples)
 
 
 @dataclass(frozen=True, eq=False)
@@ -357,19 +283,40 @@ class SwitchingSystem:
         return path
 
 
-def _parse_mode(key, d, i):
+_CONSISTENT = {"A": (0, "rows"), "B": (1, "columns"), "C": (0, "rows"), "Ag": (0, "rows")}
+
+
+def _same_as_first(name, arr, i, ref):
+    """Raise unless ``arr`` (matrix ``name`` of mode ``i``) has mode 1's number of states/inputs/outputs."""
+    if ref is None or name not in _CONSISTENT:
+        return
+    axis, what = _CONSISTENT[name]
+    got, want = arr.shape[axis], getattr(ref, name).shape[axis]
+    if got != want:
+        raise SpecError(
+            f"matrix {name} of mode {i} has {got} {what}; expected {want} as in mode 1 "
+            "(all modes must have the same numbers of states, inputs, outputs and exosystem states)"
+        )
+
+
+def _parse_mode(key, d, i, ref=None):
+    """Parse mode ``i``; ``ref`` (mode 1) fixes the sizes, so each matrix is blamed for its own size."""
     _require_mapping(d, f"mode {key}")
     _unknown(d, _MODE_FIELDS, f"mode {key}")
     missing = [k for k in ("A", "B", "C", "Ag", "Eg") if k not in d]
     if missing:
         raise SpecError(f"mode {key} is missing matrix {', '.join(missing)}")
     A = as_matrix(d["A"], "A", mode=i)
+    _same_as_first("A", A, i, ref)
     n = A.shape[0]
     if A.shape[1] != n:
         raise SpecError(f"matrix A of mode {i} has {A.shape[1]} columns; expected {n} (A must be square)")
     B = as_matrix(d["B"], "B", mode=i, rows=n)
+    _same_as_first("B", B, i, ref)
     C = as_matrix(d["C"], "C", mode=i, cols=n)
+    _same_as_first("C", C, i, ref)
     Ag = as_matrix(d["Ag"], "Ag", mode=i)
+    _same_as_first("Ag", Ag, i, ref)
     ng = Ag.shape[0]
     if Ag.shape[1] != ng:
         raise SpecError(f"matrix Ag of mode {i} has {Ag.shape[1]} columns; expected {ng} (Ag must be square)")
@@ -384,13 +331,8 @@ def _parse_mode(key, d, i):
 def _check_consistent(modes):
     ref = modes[0]
     for i, mo in enumerate(modes[1:], start=2):
-        for name, axis, what in (("A", 0, "rows"), ("B", 1, "columns"), ("C", 0, "rows"), ("Ag", 0, "rows")):
-            got, want = getattr(mo, name).shape[axis], getattr(ref, name).shape[axis]
-            if got != want:
-                raise SpecError(
-                    f"matrix {name} of mode {i} has {got} {what}; expected {want} as in mode 1 "
-                    "(all modes must have the same numbers of states, inputs, outputs and exosystem states)"
-                )
+        for name in _CONSISTENT:
+            _same_as_first(name, getattr(mo, name), i, ref)
 
 
 def _parse_experiment(d, n_modes):
@@ -401,7 +343,10 @@ def _parse_experiment(d, n_modes):
         samples = _positive_int(samples, "experiment.samples")
     sigma, rule = None, ""
     if "sigma" in d:
-        sigma = parse_sigma(d["sigma"], n_modes, samples)
+        if isinstance(d["sigma"], str):
+            raise SpecTypeError("experiment.sigma must be a list of modes or an object with 'per_sample' or "
+                                "'schedule'; got a string")
+        sigma = as_sigma(d["sigma"], n_modes, samples, where="sigma", samples_name="experiment.samples")
         if isinstance(d["sigma"], dict):
             rule = str(d["sigma"].get("rule", ""))
     elif samples is not None:
@@ -460,7 +405,8 @@ def spec_from_dict(d, *, source="spec"):
     expected = [str(i) for i in range(1, len(keys) + 1)]
     if sorted(keys, key=lambda k: (len(k), k)) != expected:
         raise SpecError(f"modes must be keyed \"1\"..\"{len(keys)}\"; got {', '.join(map(repr, keys))}")
-    modes = tuple(_parse_mode(k, modes_d[k], int(k)) for k in expected)
+    first = _parse_mode("1", modes_d["1"], 1)
+    modes = (first,) + tuple(_parse_mode(k, modes_d[k], int(k), ref=first) for k in expected[1:])
     _check_consistent(modes)
     experiment = None
     if d.get("experiment") is not None:
