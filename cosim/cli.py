@@ -1,39 +1,68 @@
 """The ``swreg`` command line (also ``python -m cosim``).
 
 Errors are one line on stderr and a non-zero exit code, never a traceback
-(set ``SWREG_DEBUG=1`` to see one).
+(set ``SWREG_DEBUG=1`` to see one).  Only the standard library is imported at
+start-up; each command imports what it needs (only ``synthesize``,
+``verify`` and ``reproduce`` import cvxpy), so ``swreg --help`` is quick and a
+Ctrl-C at any time ends with ``swreg: interrupted``.
 """
 
 import argparse
 import json
 import os
 import sys
+import threading
+import time
 import warnings
 from pathlib import Path
 
-from plant_fmu.exceptions import NotSolvableError, SwregError
-from plant_fmu.spec import load_spec
-from regulator_fmu.lmi import DecayRateWarning
+__all__ = ["main", "parse_sigma_text", "TerminalProgress"]
 
-__all__ = ["main"]
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+_SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+
+def _swreg_error(message):
+    from plant_fmu.exceptions import SwregError
+
+    return SwregError(message)
+
+
+def load_spec(path):
+    from plant_fmu.spec import load_spec as load
+
+    return load(path)
+
+
+def _version():
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("swreg")
+    except (ImportError, PackageNotFoundError):
+        from plant_fmu import __version__
+
+        return __version__
+
+
+# the synthesis default, written out so that --help need not import the synthesis (and cvxpy);
+# tests/test_cli_hardening.py checks it against regulator_fmu.synthesis.DEFAULT_ALPHA
+HELP_DEFAULT_ALPHA = 0.9
 
 
 def _synthesis_options(args):
     from regulator_fmu.synthesis import SynthesisOptions
 
-    return SynthesisOptions(feedback_alpha=args.alpha_feedback, observer_alpha=args.alpha_observer,
-                            gain_objective=args.gain_objective)
+    kwargs = {k: v for k, v in (("feedback_alpha", args.alpha_feedback), ("observer_alpha", args.alpha_observer))
+              if v is not None}
+    return SynthesisOptions(gain_objective=args.gain_objective, **kwargs)
 
 
 def _add_synthesis_options(p):
-    from regulator_fmu.synthesis import DEFAULT_ALPHA
-
-    p.add_argument("--alpha-feedback", type=float, default=DEFAULT_ALPHA, metavar="A",
-                   help=f"decay rate per sample of the state feedback (default {DEFAULT_ALPHA})")
-    p.add_argument("--alpha-observer", type=float, default=DEFAULT_ALPHA, metavar="A",
-                   help=f"decay rate per sample of the output injection (default {DEFAULT_ALPHA})")
+    p.add_argument("--alpha-feedback", type=float, default=None, metavar="A",
+                   help=f"decay rate per sample of the state feedback (default {HELP_DEFAULT_ALPHA})")
+    p.add_argument("--alpha-observer", type=float, default=None, metavar="A",
+                   help=f"decay rate per sample of the output injection (default {HELP_DEFAULT_ALPHA})")
     p.add_argument("--gain-objective", choices=["min_gain", "max_decay"], default="min_gain",
                    help="shrink gains as far as the decay rate allows (default) or keep the most contracting ones")
 
@@ -42,10 +71,10 @@ def cmd_synthesize(args, out):
     from regulator_fmu.solvability import check_solvability
     from regulator_fmu.synthesis import synthesize
 
+    from plant_fmu.files import check_target
+
     spec = load_spec(args.spec)
-    output = Path(args.output)
-    if output.exists() and not args.force:
-        raise SwregError(f"{output} exists already; not overwriting it (use --force)")
+    output = check_target(args.output, args.force)
     opts = _synthesis_options(args)
     report = check_solvability(spec, opts.lmi("feedback"), opts.lmi("observer"))
     print(f"spec: {spec.name} ({spec.n_modes} modes, n={spec.n}, m={spec.m}, p={spec.p}, ng={spec.ng}, "
@@ -68,7 +97,7 @@ def _load_verify_inputs(paths):
     from regulator_fmu.design import load_design
 
     if len(paths) not in (1, 2):
-        raise SwregError("verify takes [SPEC] DESIGN.json")
+        raise _swreg_error("verify takes [SPEC] DESIGN.json")
     design = load_design(paths[-1])
     return _spec_for(design, paths[0] if len(paths) == 2 else None), design
 
@@ -105,19 +134,39 @@ def _simulate_libcosim(args, sigma):
         return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
 
 
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _command(sub, name, help, examples):
+    return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
+                          epilog="examples:\n" + "\n".join(f"  {e}" for e in examples), formatter_class=_Formatter)
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
-                                     "synthesis, verification, FMU export and co-simulation.")
-    sub = parser.add_subparsers(dest="command", required=True)
+                                     "synthesis, verification, FMU export and co-simulation.",
+                                     epilog="examples:\n  swreg reproduce -o swreg-out\n"
+                                            "  swreg synthesize my_system.json -o design.json\n"
+                                            "  swreg simulate out/plant.fmu out/regulator.fmu -o results.csv\n"
+                                            "Set SWREG_DEBUG=1 to see a traceback on errors.",
+                                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"swreg {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("synthesize", help="check solvability and synthesize a regulator")
+    p = _command(sub, "synthesize", "check solvability and synthesize a regulator",
+                 ["swreg synthesize -o design.json              # the built-in example",
+                  "swreg synthesize my_system.json -o design.json --alpha-feedback 0.8",
+                  "swreg synthesize my_system.json -o design.json --force   # replace design.json"])
     p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
-    p.add_argument("-o", "--output", default="design.json", help="design file to write (default design.json)")
+    p.add_argument("-o", "--out", dest="output", default="design.json", metavar="DESIGN.json",
+                   help="design file to write (default design.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing design file")
     _add_synthesis_options(p)
     p.set_defaults(func=cmd_synthesize)
 
-    p = sub.add_parser("verify", help="verify a regulator design against a spec")
+    p = _command(sub, "verify", "verify a regulator design against a spec",
+                 ["swreg verify design.json", "swreg verify my_system.json design.json --json"])
     p.add_argument("files", nargs="+", metavar="[SPEC] DESIGN",
                    help="optional spec file, then the design file (spec default: the one inside the design, "
                         "else the built-in example)")
@@ -125,38 +174,48 @@ def build_parser():
     p.add_argument("--depth", type=int, default=None, help="longest product length for the JSR lower bound")
     p.set_defaults(func=cmd_verify)
 
-    p = sub.add_parser("reproduce", help="the paper's experiment end to end on the built-in example (or a spec)")
+    p = _command(sub, "reproduce", "the paper's experiment end to end on the built-in example (or a spec)",
+                 ["swreg reproduce -o swreg-out",
+                  "swreg reproduce my_system.json -o out --sigma 1x50,2x50",
+                  "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/"])
     p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
-    p.add_argument("--out", default="swreg-out", help="output folder (default swreg-out)")
+    p.add_argument("-o", "--out", default="swreg-out", metavar="DIR", help="output folder (default swreg-out)")
     p.add_argument("--force", action="store_true", help="replace swreg's files in an existing output folder")
     _add_state_options(p, regulator=True)
-    _add_sigma_options(p)
+    _add_sigma_options(p, "the spec's experiment")
     _add_synthesis_options(p)
     p.set_defaults(func=cmd_reproduce)
 
-    p = sub.add_parser("export", help="build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design")
+    p = _command(sub, "export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
+                 ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
+                  "swreg export design.json -o fmus --spec my_system.json --force"])
     p.add_argument("design", help="design JSON file")
     p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
                                                 "built-in example)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
     _add_state_options(p, regulator=True)
-    _add_sigma_options(p)
+    _add_sigma_options(p, "the spec's experiment, else the built-in example's")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("simulate", help="co-simulate a plant FMU and a regulator FMU with fmpy")
+    p = _command(sub, "simulate", "co-simulate a plant FMU and a regulator FMU",
+                 ["swreg simulate fmus/plant.fmu fmus/regulator.fmu -o results.csv --plot error.png",
+                  "swreg simulate plant.fmu regulator.fmu --sigma schedule:0=1,50=2 --samples 100",
+                  "swreg simulate plant.fmu regulator.fmu --engine libcosim"])
     p.add_argument("plant", help="plant FMU")
     p.add_argument("regulator", help="regulator FMU")
-    p.add_argument("-o", "--output", default=None, help="write the results as CSV to this file")
-    p.add_argument("--force", action="store_true", help="overwrite an existing CSV file")
+    p.add_argument("-o", "--out", dest="output", default=None, metavar="CSV",
+                   help="write the results as CSV to this file")
+    p.add_argument("--force", action="store_true", help="overwrite an existing CSV or PNG file")
     p.add_argument("--plot", default=None, metavar="PNG", help="also plot the error to this PNG file")
     p.add_argument("--engine", choices=["fmpy", "libcosim"], default="fmpy",
                    help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' "
                         "extra; at a switching instant its u(k) uses the previous mode, see the README)")
     _add_state_options(p, regulator=True)
-    _add_sigma_options(p)
+    _add_sigma_options(p, "the table of switching.fmu beside the plant FMU, as the export wrote it")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("doctor", help="print the environment a non-Python FMI host needs for swreg's FMUs")
+    p = _command(sub, "doctor", "print the environment a non-Python FMI host needs for swreg's FMUs",
+                 ["swreg doctor", "eval \"$(swreg doctor)\"   # then start the FMI host from this shell"])
     p.set_defaults(func=cmd_doctor)
     return parser
 
@@ -183,50 +242,108 @@ def _add_state_options(p, regulator):
         p.add_argument("--xr0", type=_vector, default=None, metavar="V1,V2,..", help="initial regulator state")
 
 
-def _add_sigma_options(p):
+def _add_sigma_options(p, default):
     p.add_argument("--sigma", default=None,
                    help="switching signal: modes per sample '1,1,2,...', run lengths '1x30,2x40,1x30', or a "
-                        "schedule of first samples 'schedule:0=1,30=2,70=1' with --samples "
-                        "(default: the spec's experiment; for simulate, the built-in example's)")
-    p.add_argument("--samples", type=int, default=None, help="number of samples for a schedule")
+                        f"schedule of first samples 'schedule:0=1,30=2,70=1' with --samples (default: {default})")
+    p.add_argument("--samples", type=int, default=None, help="number of samples of a schedule (or the length "
+                                                              "a per-sample --sigma must have)")
 
 
-def parse_sigma_text(text, samples=None):
-    """Parse the --sigma forms into a per-sample list of modes."""
-    from plant_fmu.spec import schedule_to_sigma
+def parse_sigma_text(text, samples=None, n_modes=None):
+    """Parse the --sigma forms into a per-sample list of modes (see :func:`plant_fmu.signals.parse_sigma_text`)."""
+    from plant_fmu.signals import parse_sigma_text as parse
 
-    text = text.strip()
-    try:
-        if text.startswith("schedule:"):
-            if samples is None:
-                raise SwregError("a sigma schedule needs --samples")
-            pairs = []
-            for item in text[len("schedule:"):].split(","):
-                k, mode = item.split("=")
-                pairs.append([int(k), int(mode)])
-            return schedule_to_sigma(pairs, samples).tolist()
-        out = []
-        for item in text.split(","):
-            item = item.strip()
-            if "x" in item:
-                mode, count = item.split("x")
-                out += [int(mode)] * int(count)
-            elif item:
-                out.append(int(item))
-    except ValueError:
-        raise SwregError(f"cannot read the switching signal {text!r}; see swreg simulate --help") from None
-    if samples is not None and len(out) != samples:
-        raise SwregError(f"the switching signal has {len(out)} samples; --samples is {samples}")
-    return out
+    return parse(text, samples, n_modes).tolist()
+
+
+def _sigma_option(args, n_modes=None):
+    """The --sigma/--samples pair as an array, ``None`` when --sigma is not given (--samples alone is refused)."""
+    from plant_fmu.signals import parse_sigma_text as parse
+
+    if args.sigma is None:
+        if args.samples is not None:
+            raise _swreg_error("--samples needs --sigma (a schedule, or a per-sample signal to check)")
+        return None
+    if not args.sigma.strip():
+        raise _swreg_error("--sigma is empty; give modes such as 1,1,2, 1x30,2x70 or schedule:0=1,30=2")
+    return parse(args.sigma, args.samples, n_modes)
+
+
+class TerminalProgress:
+    """Draws ``swreg: <phase> (12.3 s)`` on a terminal for long runs; the ``progress`` callback of reproduce.
+
+    Nothing is drawn unless ``stream`` is a terminal, nor before ``delay``
+    seconds have passed since the start; while drawing, a background thread
+    refreshes the elapsed time every ``interval`` seconds.  The line is
+    cleared at the end.
+
+    Parameters
+    ----------
+    stream : file, optional
+        Where to draw (``sys.stderr``).
+    delay, interval : float
+        Seconds before the first line, and between refreshes.
+    clock : callable
+        Returns seconds (``time.monotonic``); replaceable for tests.
+    """
+
+    def __init__(self, stream=None, delay=2.0, interval=0.5, clock=time.monotonic):
+        self.stream = sys.stderr if stream is None else stream
+        self.delay, self.interval, self.clock = delay, interval, clock
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.start = clock()
+        self.phase = "starting"
+        self.drawn = False
+        self._stop = threading.Event()
+        self._thread = None
+        self._lock = threading.Lock()
+
+    def __call__(self, phase, elapsed=None):
+        self.phase = phase
+        self.draw()
+
+    def draw(self):
+        """Redraw the line (only on a terminal, after ``delay``)."""
+        if not self.enabled:
+            return
+        elapsed = self.clock() - self.start
+        if elapsed < self.delay:
+            return
+        with self._lock:
+            self.stream.write(f"\r\x1b[Kswreg: {self.phase} ({elapsed:.1f} s)")
+            self.stream.flush()
+            self.drawn = True
+
+    def _run(self):
+        while not self._stop.wait(self.interval):
+            self.draw()
+
+    def __enter__(self):
+        if self.enabled:
+            self._thread = threading.Thread(target=self._run, name="swreg-progress", daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self.drawn:
+            with self._lock:
+                self.stream.write("\r\x1b[K")
+                self.stream.flush()
+        return False
 
 
 def cmd_reproduce(args, out):
     from .experiment import reproduce
 
     spec = load_spec(args.spec)
-    sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
-    result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
-                       xr0=args.xr0, sigma=sigma, force=args.force)
+    sigma = _sigma_option(args, spec.n_modes)
+    with TerminalProgress() as progress:
+        result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
+                           xr0=args.xr0, sigma=sigma, force=args.force, progress=progress)
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -238,31 +355,75 @@ def cmd_export(args, out):
 
     design = load_design(args.design)
     spec = _spec_for(design, args.spec)
-    sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
+    sigma = _sigma_option(args, spec.n_modes)
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
                         overwrite=args.force)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 
 
-def cmd_simulate(args, out):
-    from .master import cosimulate
-    from .plots import plot_error
+def _interface_counts(path):
+    """``(p, m)``: the numbers of ``e[..]`` outputs and ``u[..]`` inputs of a plant FMU (0, 0 if unreadable)."""
+    import zipfile
+    from xml.etree import ElementTree as ET
 
-    if args.output and Path(args.output).exists() and not args.force:
-        raise SwregError(f"{args.output} exists already; not overwriting it (use --force)")
-    if args.sigma:
-        sigma = parse_sigma_text(args.sigma, args.samples)
-    else:
-        sigma = load_spec(None).experiment.sigma
+    from .master import indexed_count
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return 0, 0
+    names = [sv.get("name") for sv in root.iter("ScalarVariable")]
+    return indexed_count(names, "e"), indexed_count(names, "u")
+
+
+def _simulation_sigma(args, out):
+    """σ for ``simulate``: --sigma, else the table of switching.fmu beside the plant FMU; checked against the modes."""
+    from plant_fmu.signals import check_sigma_modes, fmu_mode_count, sigma_from_switching_fmu
+
+    counts = {name: fmu_mode_count(path) for name, path in (("plant", args.plant), ("regulator", args.regulator))}
+    known = {k: v for k, v in counts.items() if v is not None}
+    if len(set(known.values())) > 1:
+        raise _swreg_error(f"the plant FMU has {counts['plant']} modes and the regulator FMU {counts['regulator']}")
+    n_modes = next(iter(known.values()), None)
+    sigma = _sigma_option(args, None)
+    if sigma is None:
+        switching = Path(args.plant).parent / "switching.fmu"
+        if not switching.is_file():
+            raise _swreg_error(f"no switching signal: give --sigma (there is no switching.fmu beside {args.plant})")
+        sigma = sigma_from_switching_fmu(switching)
+        print(f"sigma: the table of {switching} ({len(sigma)} samples)", file=out)
+    where = f" of {Path(args.plant).name}" if n_modes is not None else ""
+    return check_sigma_modes(sigma, n_modes, where)
+
+
+def cmd_simulate(args, out):
+    from plant_fmu.files import check_targets, staged
+    from plant_fmu.signals import check_samples, result_bytes
+
+    targets = [(args.output, None)] if args.output else []
+    targets += [(args.plot, ".png")] if args.plot else []
+    check_targets(targets, args.force)  # every output is checked before the co-simulation
+    for path in (args.plant, args.regulator):
+        if not Path(path).is_file():
+            raise _swreg_error(f"FMU file {path} does not exist")
+    sigma = _simulation_sigma(args, out)
+    p, m = _interface_counts(args.plant)
+    check_samples(len(sigma), result_bytes(1, max(p, 1), max(m, 1)), what="the results")
     if args.engine == "libcosim":
-        results = _simulate_libcosim(args, sigma)
+        results = _simulate_libcosim(args, sigma.tolist())
     else:
+        from .master import cosimulate
+
         results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
-    if args.output:
-        results.to_csv(args.output)
-    if args.plot:
-        plot_error(results, args.plot)
+    with staged(targets, force=args.force) as stage:
+        if args.output:
+            results.to_csv(stage[args.output])
+        if args.plot:
+            from .plots import plot_error
+
+            plot_error(results, stage[args.plot])
     e = results.e
     print(f"{len(results)} samples, t = {results.time[0]:g} .. {results.time[-1]:g} s; max |e| first "
           f"{abs(e[0]).max():.4g}, last {abs(e[-1]).max():.3e}" + (f"; results in {args.output}" if args.output
@@ -270,19 +431,37 @@ def cmd_simulate(args, out):
     return EXIT_OK
 
 
+def _print_warnings(caught):
+    """Print swreg's own warnings (one line each) on stderr."""
+    for w in caught:
+        module = getattr(w.category, "__module__", "") or ""
+        if module.split(".")[0] in _SWREG_MODULES:
+            print(f"swreg: warning: {w.message}", file=sys.stderr)
+
+
 def main(argv=None, out=None):
     """Run the command line; returns the exit code."""
+    try:
+        return _main(argv, out)
+    except KeyboardInterrupt:
+        print("swreg: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv, out):
     out = sys.stdout if out is None else out
     parser = build_parser()
     args = parser.parse_args(argv)
-    debug = os.environ.get("SWREG_DEBUG") not in (None, "", "0")
+    from plant_fmu.exceptions import NotSolvableError, SwregError, debug_enabled
+
+    debug = debug_enabled()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            code = args.func(args, out)
-        for w in caught:
-            if issubclass(w.category, DecayRateWarning):
-                print(f"swreg: warning: {w.message}", file=sys.stderr)
+            try:
+                code = args.func(args, out)
+            finally:
+                _print_warnings(caught)
         return code
     except NotSolvableError as exc:
         if debug:
@@ -294,9 +473,11 @@ def main(argv=None, out=None):
             raise
         print(f"swreg: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("swreg: interrupted", file=sys.stderr)
-        return 130
+    except MemoryError:
+        if debug:
+            raise
+        print("swreg: error: out of memory; use fewer samples or a smaller system", file=sys.stderr)
+        return EXIT_USAGE
     except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
         if debug:
             raise

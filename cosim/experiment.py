@@ -1,31 +1,26 @@
 """The paper's experiment end to end: synthesize, export, co-simulate, compare, plot."""
 
 import json
-import shutil
-import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from plant_fmu import __version__
 from plant_fmu.exceptions import SwregError
-from plant_fmu.fmu import build_plant_fmu
+from plant_fmu.files import atomic_write, check_targets, staged
+from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
-from plant_fmu.switching import build_switching_fmu
-from regulator_fmu.fmu import build_regulator_fmu
-from regulator_fmu.solvability import check_solvability
-from regulator_fmu.synthesis import SynthesisOptions, synthesize
-from regulator_fmu.verify import verify
 
-from .master import cosimulate
-from .numpy_sim import simulate_closed_loop
-from .plots import plot_error
-from .ssp import write_ssp
-
-__all__ = ["ExperimentResult", "reproduce", "export_fmus", "OUTPUT_FILES"]
+__all__ = ["ExperimentResult", "reproduce", "export_fmus", "OUTPUT_FILES", "EXPORT_FILES", "PHASES"]
 
 OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
                 "summary.json")
+EXPORT_FILES = ("plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp")
+#: the phases :func:`reproduce` reports to a ``progress`` callback, in order
+PHASES = ("checking solvability", "synthesizing", "verifying", "simulating in numpy", "building FMUs",
+          "co-simulating", "writing results", "done")
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,32 +86,59 @@ def _prepare_out_dir(out_dir, force):
     return out_dir
 
 
+def _experiment_sigma(spec, sigma, fallback_to_example):
+    """``sigma`` in any accepted form, checked against the spec's modes; else the spec's (or the example's)."""
+    if sigma is not None:
+        return as_sigma(sigma, spec.n_modes)
+    if spec.experiment is not None and spec.experiment.sigma is not None:
+        return spec.experiment.sigma
+    if fallback_to_example:
+        return as_sigma(default_spec().experiment.sigma, spec.n_modes)
+    raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
+
+
 def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
-    ``sigma`` (per sample) defaults to the spec's experiment signal, else the
-    built-in example's.  Returns a dict name -> path.
+    ``sigma`` (any form :func:`plant_fmu.signals.as_sigma` accepts) defaults
+    to the spec's experiment signal, else the built-in example's.  Everything
+    is checked first (design against spec, σ against the modes, initial
+    states, the four targets: existing ones are refused unless ``overwrite``);
+    the files are built in a staging folder and moved into place only when all
+    four are built, so a failure leaves nothing behind.  Returns a dict
+    name -> path.
     """
+    from plant_fmu.fmu import build_plant_fmu
+    from plant_fmu.switching import build_switching_fmu
+    from regulator_fmu.fmu import build_regulator_fmu
+
+    from .ssp import write_ssp
+
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     design.check_against(spec)
-    if sigma is None:
-        sigma = spec.experiment.sigma if spec.experiment is not None and spec.experiment.sigma is not None \
-            else default_spec().experiment.sigma
+    sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
     x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
     stop = len(sigma) * spec.sampling_time
-    targets = {name: out_dir / name for name in ("plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp")}
-    if not overwrite:
-        existing = [str(p) for p in targets.values() if p.exists()]
-        if existing:
-            raise SwregError("; ".join(f"{p} exists already" for p in existing) + "; not overwriting (use --force)")
-    plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite, stop_time=stop)
-    reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop)
-    switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,
-                                    overwrite=overwrite)
-    ssp = write_ssp(targets["system.ssp"], plant, reg, switching, spec.m, spec.p, x0, xg0, xr0, stop,
-                    spec.sampling_time, overwrite=overwrite)
-    return {"plant.fmu": plant, "regulator.fmu": reg, "switching.fmu": switching, "system.ssp": ssp}
+    targets = {name: out_dir / name for name in EXPORT_FILES}
+    with staged(targets.values(), force=overwrite) as stage:
+        tmp = {name: stage[path] for name, path in targets.items()}
+        build_plant_fmu(spec, tmp["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop)
+        build_regulator_fmu(design, tmp["regulator.fmu"], xr0=xr0, stop_time=stop)
+        build_switching_fmu(sigma.tolist(), spec.sampling_time, tmp["switching.fmu"], spec.n_modes)
+        write_ssp(tmp["system.ssp"], tmp["plant.fmu"], tmp["regulator.fmu"], tmp["switching.fmu"], spec.m,
+                  spec.p, x0, xg0, xr0, stop, spec.sampling_time)
+    return dict(targets)
+
+
+def _reporter(progress):
+    """A function ``report(phase)`` that calls ``progress(phase, elapsed_seconds)`` when it is callable."""
+    start = time.monotonic()
+
+    def report(phase):
+        if callable(progress):
+            progress(phase, time.monotonic() - start)
+
+    return report
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
@@ -138,54 +160,84 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     options : SynthesisOptions, optional
     x0, xg0, xr0 : array_like, optional
         Initial states (the spec's experiment, else documented defaults).
-    sigma : sequence of int, optional
-        Switching signal (the spec's experiment by default).
+    sigma : sequence of int, dict or str, optional
+        Switching signal in any form :func:`plant_fmu.signals.as_sigma`
+        accepts (the spec's experiment by default).
+    force : bool
+        Replace swreg's files in a non-empty ``out_dir``.
+    progress : bool or callable
+        ``True``: the co-simulation's own progress bar on a terminal for long
+        runs; ``False``: nothing; a callable: called as ``progress(phase,
+        elapsed_seconds)`` at the start of each phase of :data:`PHASES`.
 
     Returns
     -------
     ExperimentResult
+
+    Notes
+    -----
+    Everything that can be checked before the work is checked first: the
+    output folder and every target in it, the switching signal against the
+    spec's modes, the initial states of plant and exosystem, and the memory
+    the results need.  All files are written into a staging folder and moved
+    into place at the end, so a failure (or Ctrl-C) leaves nothing half-written.
     """
+    from regulator_fmu.solvability import check_solvability
+    from regulator_fmu.synthesis import SynthesisOptions, synthesize
+    from regulator_fmu.verify import verify
+
+    from .master import cosimulate
+    from .numpy_sim import simulate_closed_loop
+    from .plots import plot_error
+
+    report_phase = _reporter(progress)
     spec = default_spec() if spec is None else spec
     options = SynthesisOptions() if options is None else options
     out_dir = _prepare_out_dir(out_dir, force)
-    if sigma is None:
-        if spec.experiment is None or spec.experiment.sigma is None:
-            raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
-        sigma = spec.experiment.sigma
+    targets = {name: out_dir / name for name in OUTPUT_FILES}
+    check_targets(targets.values(), force, create_parents=True)
+    sigma = _experiment_sigma(spec, sigma, fallback_to_example=False)
+    check_samples(len(sigma), result_bytes(1, spec.p, spec.m, copies=4), what="the results")
+    spec.initial_state(x0, xg0)  # plant and exosystem states are checked before the synthesis
+    report_phase("checking solvability")
     report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"))
+    report_phase("synthesizing")
     design = synthesize(spec, options, report=report)
     x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
+    report_phase("verifying")
     verification = verify(spec, design)
+    report_phase("simulating in numpy")
     reference = simulate_closed_loop(spec, design, sigma, x0, xg0, xr0)
 
-    # write everything into a staging folder first, then move into place: a failure leaves nothing half-written
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=".swreg-", dir=out_dir) as tmp:
-        tmp = Path(tmp)
-        design.save(tmp / "design.json")
-        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma)
-        results = cosimulate(built["plant.fmu"], built["regulator.fmu"], sigma, progress=progress)
+    # everything is built in a staging folder, then moved into place: a failure leaves nothing half-written
+    with staged(targets.values(), force=force) as stage:
+        tmp = {name: stage[path] for name, path in targets.items()}
+        design.save(tmp["design.json"])
+        report_phase("building FMUs")
+        export_fmus(design, spec, tmp["plant.fmu"].parent, x0, xg0, xr0, sigma=sigma)
+        report_phase("co-simulating")
+        results = cosimulate(tmp["plant.fmu"], tmp["regulator.fmu"], sigma,
+                             progress=bool(progress) and not callable(progress))
         deviation = results.max_abs_difference(reference)
-        results.to_csv(tmp / "results.csv")
-        plot_error(results, tmp / "error.png",
-                   title=f"{spec.name}: regulated error e = r − y (co-simulated FMUs)")
+        report_phase("writing results")
+        results.to_csv(tmp["results.csv"])
+        plot_error(results, tmp["error.png"], title=f"{spec.name}: regulated error e = r − y (co-simulated FMUs)")
         summary = {
+            "swreg_version": __version__,
             "spec": spec.name,
+            "sampling_time_s": spec.sampling_time,
+            "samples": len(results),
+            "sigma": {"per_sample": [int(s) for s in sigma]},
             "solvable": report.solvable,
             "conditions": [c.to_dict() for c in report.conditions],
             "verification": verification.to_dict(),
-            "samples": len(results),
             "max_abs_error_initial": float(np.abs(results.e[0]).max()),
             "max_abs_error_final": float(np.abs(results.e[-1]).max()),
             "cosim_vs_numpy_max_deviation": deviation,
             "initial_state": {"x0": x0.tolist(), "xg0": xg0.tolist(), "xr0": xr0.tolist()},
         }
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=1))
-        files = {}
-        for name in OUTPUT_FILES:
-            target = out_dir / name
-            shutil.move(str(tmp / name), target)
-            files[name] = target
-    return ExperimentResult(out_dir=out_dir, files=files, report=report, verification=verification,
+        atomic_write(tmp["summary.json"], json.dumps(summary, indent=1))
+    report_phase("done")
+    return ExperimentResult(out_dir=out_dir, files=dict(targets), report=report, verification=verification,
                             results=results, reference=reference, deviation=deviation,
                             initial_state={"x0": x0, "xg0": xg0, "xr0": xr0})

@@ -1,10 +1,13 @@
 """Plots of co-simulation results (matplotlib, no display needed)."""
 
-from pathlib import Path
-
 import numpy as np
 
-__all__ = ["plot_error", "switching_instants"]
+__all__ = ["plot_error", "switching_instants", "MAX_LABELLED_SWITCHES"]
+
+# beyond this many switches the instants are not labelled one by one (the σ strip shows them)
+MAX_LABELLED_SWITCHES = 12
+# beyond this many switches no vertical line is drawn per instant
+MAX_MARKED_SWITCHES = 60
 
 
 def switching_instants(results):
@@ -13,15 +16,15 @@ def switching_instants(results):
     return [(float(results.time[k]), int(results.sigma[k])) for k in idx]
 
 
-def plot_error(results, path, title="Regulated error e = r - y"):
-    """Plot every error component against time (linear and log scale), switching instants marked; save as PNG."""
+def _draw(results, path, title):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
-    fig, (ax, axl) = plt.subplots(2, 1, figsize=(8, 6.5), dpi=120, sharex=True,
-                                  gridspec_kw={"height_ratios": [3, 2]})
+    fig, (ax, axl, axs) = plt.subplots(3, 1, figsize=(8, 7.5), dpi=120, sharex=True,
+                                       gridspec_kw={"height_ratios": [3, 2, 0.9]})
     try:
         switches = switching_instants(results)
         for j in range(results.e.shape[1]):
@@ -30,23 +33,46 @@ def plot_error(results, path, title="Regulated error e = r - y"):
             mag = np.abs(results.e[:, j])
             axl.semilogy(results.time, np.where(mag > 0, mag, np.nan), marker=".", markersize=3, linewidth=1.0,
                          label=f"|e[{j + 1}]|", drawstyle="steps-post")
-        for axis in (ax, axl):
-            for t, _ in switches:
-                axis.axvline(t, color="0.4", linestyle="--", linewidth=0.9)
+        if len(switches) <= MAX_MARKED_SWITCHES:
+            for axis in (ax, axl):
+                for t, _ in switches:
+                    axis.axvline(t, color="0.4", linestyle="--", linewidth=0.9)
+        for axis in (ax, axl, axs):
             axis.grid(True, alpha=0.3)
-        for t, mode in switches:
-            ax.annotate(f"σ → {mode}", xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
-                        textcoords="offset points", fontsize=8, color="0.3")
+        if len(switches) <= MAX_LABELLED_SWITCHES:
+            for t, mode in switches:
+                ax.annotate(f"σ → {mode}", xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                            textcoords="offset points", fontsize=8, color="0.3")
+        else:
+            ax.text(0.01, 0.98, f"{len(switches)} switches (see the σ strip)", transform=ax.transAxes,
+                    fontsize=8, color="0.3", va="top")
         ax.axhline(0.0, color="0.7", linewidth=0.8)
         ax.set_ylabel("error e(t) = r(t) − y(t)")
         ax.set_title(title)
         ax.legend(loc="upper right")
-        axl.set_xlabel("time t [s]")
         axl.set_ylabel("|e(t)| (log scale)")
         axl.legend(loc="upper right")
+        axs.step(results.time, results.sigma, where="post", color="C3", linewidth=1.2)
+        axs.set_ylabel("σ(t)")
+        axs.yaxis.set_major_locator(MaxNLocator(integer=True))
+        lo, hi = int(results.sigma.min()), int(results.sigma.max())
+        axs.set_ylim(lo - 0.5, hi + 0.5)
+        axs.set_xlabel("time t [s]")
         fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path)
+        fig.savefig(path, format="png")
     finally:
         plt.close(fig)
-    return path
+
+
+def plot_error(results, path, title="Regulated error e = r - y", overwrite=False):
+    """Plot the error (linear and log scale) and a σ(t) strip against time; save as PNG.
+
+    Switching instants are marked with a line and labelled with the new mode
+    while there are at most :data:`MAX_LABELLED_SWITCHES` of them (lines up to
+    60 switches); beyond that the σ strip alone shows them, so the labels stay
+    readable.  ``path`` must end in ``.png``; an existing file is kept unless
+    ``overwrite``; the file is written atomically.
+    """
+    from plant_fmu.files import atomic_write
+
+    return atomic_write(path, lambda tmp: _draw(results, tmp, title), force=overwrite, suffix=".png")

@@ -8,7 +8,17 @@ import numpy as np
 
 from plant_fmu.exceptions import SimulationError
 
-__all__ = ["Results", "read_csv"]
+__all__ = ["Results", "read_csv", "grid_time_text"]
+
+
+def grid_time_text(t):
+    """A time ``t0 + k h`` as text, rounded to 15 significant digits (``0.3`` for ``3 * 0.1``).
+
+    Floating-point products such as ``3 * 0.1 = 0.30000000000000004`` carry
+    noise in the 17th digit; 15 digits remove it and keep every time of a
+    grid with up to 15 significant digits exact.
+    """
+    return repr(float(f"{float(t):.15g}"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,16 +65,32 @@ class Results:
             out[f"u[{j + 1}]"] = self.u[:, j]
         return out
 
-    def to_csv(self, path):
-        """Write the results as CSV (header row, then one row per sample, full precision)."""
-        path = Path(path)
-        arr = self.to_structured()
-        with path.open("w", newline="") as fh:
+    def to_csv(self, path, overwrite=False):
+        """Write the results as CSV: a header row, then one row per sample.
+
+        Values are written at full precision (shortest round-trip form); the
+        times ``t_k = t0 + k h`` are written rounded to 15 significant digits,
+        so a time on the sampling grid prints as such (``0.3``, not
+        ``0.30000000000000004``).  The file is written atomically (see
+        :mod:`plant_fmu.files`) and rows are formatted in chunks; an existing
+        file is kept unless ``overwrite``.
+        """
+        from plant_fmu.files import atomic_write
+
+        return atomic_write(path, self._write_csv, force=overwrite)
+
+    def _write_csv(self, path, chunk=10000):
+        p, m = self.e.shape[1], self.u.shape[1]
+        with Path(path).open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(self.columns)
-            for row in arr:
-                w.writerow([int(v) if name == "sigma" else repr(float(v)) for name, v in zip(self.columns, row)])
-        return path
+            for start in range(0, len(self), chunk):
+                stop = min(start + chunk, len(self))
+                values = np.hstack([self.e[start:stop], self.y[start:stop], self.r[start:stop],
+                                    self.u[start:stop]]).reshape(stop - start, 3 * p + m).tolist()
+                times = [grid_time_text(t) for t in self.time[start:stop].tolist()]
+                sigmas = [int(s) for s in self.sigma[start:stop].tolist()]
+                w.writerows([t, s] + [repr(v) for v in row] for t, s, row in zip(times, sigmas, values))
 
     def max_abs_difference(self, other):
         """Largest absolute difference of ``e``, ``y``, ``r``, ``u`` between two runs of equal length."""

@@ -8,13 +8,12 @@ default experiment (0 to ``samples * Ts``) carries the step size ``Ts`` in
 the Open Simulation Platform annotation that libcosim reads.
 """
 
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from plant_fmu.exceptions import FMUError
+from plant_fmu.files import atomic_write, check_target
 
 __all__ = ["write_ssp", "SSD_NS", "fmpy_parameter_set"]
 
@@ -95,7 +94,8 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
     Parameters
     ----------
     dest : path
-        The ``.ssp`` file; an existing one is kept unless ``overwrite``.
+        The ``.ssp`` file; an existing one is kept unless ``overwrite``.  It is
+        written atomically, mode ``0666 & ~umask`` like every file swreg writes.
     plant_fmu, regulator_fmu, switching_fmu : path
         The FMUs to pack (as ``resources/plant.fmu`` etc.).
     m, p : int
@@ -105,27 +105,22 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, m, p, x0, xg0, xr0,
     stop_time, step : float
         Default experiment.
     """
-    dest = Path(dest)
-    if dest.suffix != ".ssp":
-        raise FMUError(f"SSP file name must end in .ssp; got {dest}")
-    if dest.exists() and not overwrite:
-        raise FMUError(f"{dest} exists already; not overwriting it")
+    dest = check_target(dest, overwrite, suffix=".ssp")
+    for path in (plant_fmu, regulator_fmu, switching_fmu):
+        if not Path(path).is_file():
+            raise FMUError(f"FMU file {path} does not exist")
     root = system_structure(m, p, list(x0), list(xg0), list(xr0), stop_time, step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    fd, tmp = tempfile.mkstemp(suffix=".ssp", dir=dest.parent)
-    os.close(fd)
-    try:
+
+    def write(tmp):
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", ssd)
             for name, path in (("plant.fmu", plant_fmu), ("regulator.fmu", regulator_fmu),
                                ("switching.fmu", switching_fmu)):
                 z.write(path, f"resources/{name}")
-        os.replace(tmp, dest)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    return dest
+
+    return atomic_write(dest, write, force=overwrite, suffix=".ssp")
 
 
 def fmpy_parameter_set(mode):

@@ -71,7 +71,7 @@ def _target_problem(path, force, suffix, create_parents):
     return None
 
 
-def check_target(path, force=False, suffix=None, create_parents=False):
+def check_target(path, force=False, suffix=None, create_parents=False, error=OutputError):
     """Check that ``path`` can be written; return it as a :class:`~pathlib.Path`.
 
     Parameters
@@ -84,16 +84,18 @@ def check_target(path, force=False, suffix=None, create_parents=False):
         Accepted file name endings (lower case, with the dot: ``".fmu"``).
     create_parents : bool
         Accept a missing folder that can be created.
+    error : type
+        The exception raised (a :class:`~plant_fmu.exceptions.SwregError`).
 
     Raises
     ------
-    OutputError
+    OutputError (or ``error``)
         Naming the target and the problem.
     """
-    return check_targets([path], force, suffix=suffix, create_parents=create_parents)[0]
+    return check_targets([path], force, suffix=suffix, create_parents=create_parents, error=error)[0]
 
 
-def check_targets(paths, force=False, suffix=None, create_parents=False):
+def check_targets(paths, force=False, suffix=None, create_parents=False, error=OutputError):
     """Check every target in ``paths`` before any of them is written.
 
     ``paths`` is a sequence of paths, or of ``(path, suffix)`` pairs to give a
@@ -114,7 +116,7 @@ def check_targets(paths, force=False, suffix=None, create_parents=False):
             problems.append(problem)
         targets.append(path)
     if problems:
-        raise OutputError("; ".join(problems))
+        raise error("; ".join(problems))
     return targets
 
 
@@ -149,7 +151,7 @@ def install(built, target):
     return target
 
 
-def atomic_write(path, data, force=False, suffix=None):
+def atomic_write(path, data, force=False, suffix=None, error=OutputError):
     """Write one file atomically, after :func:`check_target`.
 
     Parameters
@@ -164,12 +166,14 @@ def atomic_write(path, data, force=False, suffix=None):
         Replace an existing file.
     suffix : str or sequence of str, optional
         Accepted file name endings.
+    error : type
+        The exception raised when the target is refused.
 
     Returns
     -------
     pathlib.Path
     """
-    path = check_target(path, force, suffix)
+    path = check_target(path, force, suffix, error=error)
     with staged([path], force=True) as stage:
         tmp = stage[path]
         if callable(data):

@@ -276,11 +276,9 @@ class SwitchingSystem:
 
     def save(self, path):
         """Write the spec as JSON to ``path`` (refuses to overwrite an existing file)."""
-        path = Path(path)
-        if path.exists():
-            raise SpecError(f"{path} exists already; not overwriting it")
-        path.write_text(json.dumps(self.to_dict(), indent=1))
-        return path
+        from .files import atomic_write
+
+        return atomic_write(path, json.dumps(self.to_dict(), indent=1), error=SpecError)
 
 
 _CONSISTENT = {"A": (0, "rows"), "B": (1, "columns"), "C": (0, "rows"), "Ag": (0, "rows")}

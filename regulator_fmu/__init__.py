@@ -2,45 +2,72 @@
 verification and the regulator FMU.
 
 The public API is re-exported here by name; :mod:`regulator_fmu.subspaces`
-holds the subspace toolkit.
+holds the subspace toolkit.  The names are loaded on first use, so importing
+the package (or :mod:`regulator_fmu.design`) does not import cvxpy: only the
+commands that solve an LMI pay for it.
 """
 
-from . import subspaces
-from .certificates import common_lyapunov_margins, lyapunov_rate
-from .design import Design, design_from_dict, load_design
-from .lmi import DecayRateWarning, GainResult, LMIOptions, output_injection_gains, state_feedback_gains
-from .solvability import (
-    Condition,
-    RegulatorEquations,
-    SolvabilityReport,
-    check_solvability,
-    solve_regulator_equations,
-)
-from .synthesis import SynthesisOptions, synthesize
-from .verify import Verification, closed_loop_matrices, find_common_lyapunov, jsr_lower_bound, verify
+import importlib
+import sys
+import types
 
-__all__ = [
-    "subspaces",
-    "lyapunov_rate",
-    "common_lyapunov_margins",
-    "Design",
-    "design_from_dict",
-    "load_design",
-    "DecayRateWarning",
-    "GainResult",
-    "LMIOptions",
-    "output_injection_gains",
-    "state_feedback_gains",
-    "Condition",
-    "RegulatorEquations",
-    "SolvabilityReport",
-    "check_solvability",
-    "solve_regulator_equations",
-    "SynthesisOptions",
-    "synthesize",
-    "Verification",
-    "closed_loop_matrices",
-    "find_common_lyapunov",
-    "jsr_lower_bound",
-    "verify",
-]
+_EXPORTS = {
+    "subspaces": None,
+    "lyapunov_rate": "certificates",
+    "common_lyapunov_margins": "certificates",
+    "Design": "design",
+    "design_from_dict": "design",
+    "load_design": "design",
+    "DecayRateWarning": "lmi",
+    "GainResult": "lmi",
+    "LMIOptions": "lmi",
+    "output_injection_gains": "lmi",
+    "state_feedback_gains": "lmi",
+    "Condition": "solvability",
+    "RegulatorEquations": "solvability",
+    "SolvabilityReport": "solvability",
+    "check_solvability": "solvability",
+    "solve_regulator_equations": "solvability",
+    "SynthesisOptions": "synthesis",
+    "synthesize": "synthesis",
+    "Verification": "verify",
+    "closed_loop_matrices": "verify",
+    "find_common_lyapunov": "verify",
+    "jsr_lower_bound": "verify",
+    "verify": "verify",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = _EXPORTS[name]
+    if module is None:
+        value = importlib.import_module(f"{__name__}.{name}")
+    else:
+        value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+class _Package(types.ModuleType):
+    """Keeps a function that shares its submodule's name (``verify``) when the submodule is imported.
+
+    Importing ``regulator_fmu.verify`` binds the package attribute ``verify``
+    to the submodule; the eager ``from .verify import verify`` used to rebind
+    it to the function, and this does the same for the lazy imports.
+    """
+
+    def __setattr__(self, name, value):
+        if isinstance(value, types.ModuleType) and _EXPORTS.get(name) == name:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

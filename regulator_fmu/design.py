@@ -127,14 +127,17 @@ class Design:
         return out
 
     def save(self, path, overwrite=False):
-        """Write the design as JSON; an existing file is kept unless ``overwrite``."""
-        path = Path(path)
-        if path.exists() and not overwrite:
-            raise DesignError(f"{path} exists already; not overwriting it (pass overwrite=True / --force)")
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        tmp.replace(path)
-        return path
+        """Write the design as JSON, atomically; an existing file is kept unless ``overwrite``.
+
+        Raises
+        ------
+        DesignError
+            The file exists (and not ``overwrite``), or its folder is missing
+            or not writable (``OutputError`` when writing itself fails).
+        """
+        from plant_fmu.files import atomic_write
+
+        return atomic_write(path, json.dumps(self.to_dict(), indent=1), force=overwrite, error=DesignError)
 
 
 def _per_mode(modes_d, key, n_modes, rows, cols, required):

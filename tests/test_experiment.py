@@ -88,7 +88,8 @@ def test_export_and_simulate(tmp_path, reproduced):
     r = swreg("simulate", tmp_path / "plant.fmu", tmp_path / "regulator.fmu", "-o", tmp_path / "sim.csv")
     assert r.returncode == 2 and "exists already" in r.stderr
     r = swreg("simulate", tmp_path / "plant.fmu", tmp_path / "regulator.fmu", "--sigma", "1,2,5")
-    assert r.returncode == 2 and "sigma = 5 is outside the modes 1..2" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == "swreg: error: sigma at sample 2 is 5, outside the modes 1..2 of plant.fmu"
     r = swreg("export", out / "design.json", "--out", tmp_path)
     assert r.returncode == 2 and "exists already" in r.stderr
 
