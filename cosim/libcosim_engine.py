@@ -17,7 +17,7 @@ libcosimpy is an optional dependency (``pip install "swreg[interop]"``).
 import numpy as np
 
 from plant_fmu.exceptions import SimulationError
-from plant_fmu.spec import parse_sigma
+from plant_fmu.signals import as_sigma
 
 from .results import Results
 
@@ -57,7 +57,7 @@ def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None, ze
     Results
         Rows ``t_k = k T_s``, ``k = 0 .. K-1``, with the values libcosim's observer records.
     """
-    sigma = parse_sigma(list(np.asarray(sigma).tolist()), spec.n_modes)
+    sigma = as_sigma(sigma, spec.n_modes)
     x, xg, xr = spec.initial_state(x0, xg0, xr0, nr=design.nr)
     K = sigma.shape[0]
     p, m = spec.p, spec.m

@@ -12,7 +12,7 @@ At sample ``k`` (``t_k = t0 + k T_s``, mode ``i = sigma(k)``):
 import numpy as np
 
 from plant_fmu.exceptions import SimulationError
-from plant_fmu.spec import parse_sigma
+from plant_fmu.signals import as_sigma
 
 from .results import Results
 
@@ -42,7 +42,7 @@ def simulate_closed_loop(spec, design, sigma=None, x0=None, xg0=None, xr0=None, 
         if spec.experiment is None or spec.experiment.sigma is None:
             raise SimulationError("no switching signal: give sigma or a spec with an experiment")
         sigma = spec.experiment.sigma
-    sigma = parse_sigma(list(np.asarray(sigma).tolist()), spec.n_modes)
+    sigma = as_sigma(sigma, spec.n_modes)
     x, xg, xr = spec.initial_state(x0, xg0, xr0, nr=design.nr)
     x, xg, xr = x.copy(), xg.copy(), xr.copy()
     K = sigma.shape[0]

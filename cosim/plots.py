@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["plot_error", "switching_instants", "MAX_LABELLED_SWITCHES"]
+__all__ = ["plot_error", "error_figure", "switching_instants", "MAX_LABELLED_SWITCHES"]
 
 # beyond this many switches the instants are not labelled one by one (the σ strip shows them)
 MAX_LABELLED_SWITCHES = 12
@@ -16,7 +16,8 @@ def switching_instants(results):
     return [(float(results.time[k]), int(results.sigma[k])) for k in idx]
 
 
-def _draw(results, path, title):
+def error_figure(results, title="Regulated error e = r - y"):
+    """The figure of :func:`plot_error` (three axes: error, |error| on a log scale, σ(t)); close it after use."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -59,6 +60,17 @@ def _draw(results, path, title):
         axs.set_ylim(lo - 0.5, hi + 0.5)
         axs.set_xlabel("time t [s]")
         fig.tight_layout()
+    except BaseException:
+        plt.close(fig)
+        raise
+    return fig
+
+
+def _draw(results, path, title):
+    import matplotlib.pyplot as plt
+
+    fig = error_figure(results, title)
+    try:
         fig.savefig(path, format="png")
     finally:
         plt.close(fig)

@@ -32,6 +32,8 @@ __all__ = ["as_sigma", "parse_sigma_text", "schedule_to_sigma", "check_sigma_mod
 _DICT_FIELDS = {"rule", "per_sample", "schedule", "samples"}
 # fraction of the available memory one run may plan to use
 MEMORY_FRACTION = 0.5
+# bytes per sample a signal is sized with before its run is known: σ, time and a few result columns
+SIGNAL_BYTES_PER_SAMPLE = 64
 
 
 def _is_int(v):
@@ -64,10 +66,12 @@ def result_bytes(samples, p, m, copies=3):
 
 
 def _gb(n):
-    return f"{n / 1e9:.3g} GB"
+    gb = n / 1e9
+    return f"{gb:.2g} GB" if gb < 10 else f"{gb:,.0f} GB"
 
 
-def check_samples(samples, bytes_per_sample=8, what="the switching signal", memory=None):
+def check_samples(samples, bytes_per_sample=SIGNAL_BYTES_PER_SAMPLE, what="the switching signal and its results",
+                  memory=None):
     """Refuse a number of samples whose arrays would not fit in memory.
 
     Parameters
@@ -75,7 +79,9 @@ def check_samples(samples, bytes_per_sample=8, what="the switching signal", memo
     samples : int
         Number of samples (positive).
     bytes_per_sample : int
-        Bytes planned per sample (8 for σ alone; see :func:`result_bytes`).
+        Bytes planned per sample: :data:`SIGNAL_BYTES_PER_SAMPLE` (σ, time and
+        a few result columns) for a signal whose run is not known yet, else
+        ``result_bytes(1, p, m)``.
     what : str
         What is being sized, for the message.
     memory : int, optional

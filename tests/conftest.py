@@ -5,13 +5,32 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_EXAMPLE = ROOT.parent / "shared" / "reference" / "zpc2013_example.json"
+# a verbatim copy of the shared reference file, shipped with the tests so that they never depend on ../shared
+REFERENCE_EXAMPLE = Path(__file__).resolve().parent / "data" / "zpc2013_reference.json"
 PACKAGED_EXAMPLE = ROOT / "plant_fmu" / "data" / "zpc2013_example.json"
+
+
+def libcosim_available():
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip (not fail) every test with ``libcosim`` in its name when libcosimpy cannot be imported."""
+    if any("libcosim" in item.name for item in items) and not libcosim_available():
+        skip = pytest.mark.skip(reason="needs libcosimpy (pip install '.[interop]')")
+        for item in items:
+            if "libcosim" in item.name:
+                item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")
 def example_path():
-    """The reference file of the worked example (the shared copy when present)."""
-    return SHARED_EXAMPLE if SHARED_EXAMPLE.is_file() else PACKAGED_EXAMPLE
+    """The reference file of the worked example, as published in the shared reference folder."""
+    return REFERENCE_EXAMPLE
 
 
 @pytest.fixture(scope="session")

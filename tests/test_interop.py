@@ -74,7 +74,8 @@ def test_fmutool_reports_all_three_compliant(exported):
         assert "seems to be compliant with FMI-2.0" in out and "No semantic error" in out, out
 
 
-libcosim = pytest.importorskip("cosim.libcosim_engine")
+# tests named *libcosim* are skipped by conftest.py when libcosimpy is missing (importorskip of
+# cosim.libcosim_engine always succeeded: the module imports libcosimpy lazily)
 
 
 def test_libcosim_runs_the_ssp_as_its_transfer_model_says(exported, example_spec, example_design):

@@ -6,17 +6,32 @@ import pytest
 
 from plant_fmu import (SpecError, SpecTypeError, default_spec, load_spec, parse_sigma, schedule_to_sigma,
                        spec_from_dict)
-from conftest import SHARED_EXAMPLE
+from conftest import PACKAGED_EXAMPLE, REFERENCE_EXAMPLE, SHARED_EXAMPLE
 
 
-@pytest.mark.skipif(not SHARED_EXAMPLE.is_file(), reason="shared reference file not beside the checkout")
 def test_shared_reference_loads_as_is():
-    spec = load_spec(SHARED_EXAMPLE)
+    """The reference file (the copy shipped with the tests) loads as it is."""
+    spec = load_spec(REFERENCE_EXAMPLE)
     assert (spec.n, spec.m, spec.p, spec.ng, spec.n_modes) == (6, 3, 2, 4, 2)
     assert spec.sampling_time == 0.1
     assert spec.experiment.samples == 100
     assert spec.experiment.x0 is None  # the note gives none
     assert np.all(spec.mode(2).D == 0)
+
+
+def test_packaged_example_is_the_reference_plus_initial_states():
+    """The example packaged in plant_fmu/data is the reference file with documented initial states added."""
+    ref, packaged = (json.loads(p.read_text()) for p in (REFERENCE_EXAMPLE, PACKAGED_EXAMPLE))
+    assert isinstance(ref["experiment"]["initial_state"], str)
+    assert set(packaged["experiment"]["initial_state"]) == {"note", "x0", "xg0", "xr0"}
+    for d in (ref, packaged):
+        d["experiment"].pop("initial_state")
+    assert packaged == ref
+
+
+@pytest.mark.skipif(not SHARED_EXAMPLE.is_file(), reason="shared reference folder not beside the checkout")
+def test_shipped_reference_is_the_shared_file():
+    assert REFERENCE_EXAMPLE.read_bytes() == SHARED_EXAMPLE.read_bytes()
 
 
 def test_default_spec_is_the_example(example_json):
