@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu import __version__
-from plant_fmu.exceptions import SwregError
+from plant_fmu.exceptions import OutputError, SwregError
 from plant_fmu.files import atomic_write, check_targets, staged
 from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
@@ -79,9 +79,9 @@ def _prepare_out_dir(out_dir, force):
     out_dir = Path(out_dir)
     if out_dir.exists():
         if not out_dir.is_dir():
-            raise SwregError(f"{out_dir} exists and is not a folder")
+            raise OutputError(f"{out_dir} exists and is not a folder")
         if any(out_dir.iterdir()) and not force:
-            raise SwregError(f"output folder {out_dir} exists and is not empty; not overwriting it "
+            raise OutputError(f"output folder {out_dir} exists and is not empty; not overwriting it "
                              "(use --force to replace swreg's files in it)")
     return out_dir
 
