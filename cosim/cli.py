@@ -9,14 +9,13 @@ Ctrl-C at any time ends with ``swreg: interrupted``.
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time
 import warnings
 from pathlib import Path
 
-__all__ = ["main", "parse_sigma_text", "TerminalProgress"]
+__all__ = ["TerminalProgress", "main", "parse_sigma_text"]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 _SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
@@ -68,10 +67,9 @@ def _add_synthesis_options(p):
 
 
 def cmd_synthesize(args, out):
+    from plant_fmu.files import check_target
     from regulator_fmu.solvability import check_solvability
     from regulator_fmu.synthesis import synthesize
-
-    from plant_fmu.files import check_target
 
     spec = load_spec(args.spec)
     output = check_target(args.output, args.force)
@@ -122,7 +120,6 @@ def _simulate_libcosim(args, sigma):
     from plant_fmu.switching import build_switching_fmu
 
     from .libcosim_engine import run_fmus_libcosim
-
     from .master import indexed_count
 
     md = read_model_description(str(args.plant))
@@ -478,7 +475,7 @@ def _main(argv, out):
             raise
         print("swreg: error: out of memory; use fewer samples or a smaller system", file=sys.stderr)
         return EXIT_USAGE
-    except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
+    except Exception as exc:
         if debug:
             raise
         print(f"swreg: internal error ({type(exc).__name__}): {exc}; rerun with SWREG_DEBUG=1 for details",

@@ -13,7 +13,7 @@ from plant_fmu.files import atomic_write, check_targets, staged
 from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
 
-__all__ = ["ExperimentResult", "reproduce", "export_fmus", "OUTPUT_FILES", "EXPORT_FILES", "PHASES"]
+__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "export_fmus", "reproduce"]
 
 OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
                 "summary.json")

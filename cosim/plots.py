@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["plot_error", "error_figure", "switching_instants", "MAX_LABELLED_SWITCHES"]
+__all__ = ["MAX_LABELLED_SWITCHES", "error_figure", "plot_error", "switching_instants"]
 
 # beyond this many switches the instants are not labelled one by one (the σ strip shows them)
 MAX_LABELLED_SWITCHES = 12

@@ -8,7 +8,7 @@ import numpy as np
 
 from plant_fmu.exceptions import SimulationError
 
-__all__ = ["Results", "read_csv", "grid_time_text"]
+__all__ = ["Results", "grid_time_text", "read_csv"]
 
 
 def grid_time_text(t):

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from .exceptions import OutputError
 
-__all__ = ["check_target", "check_targets", "atomic_write", "install", "staged", "Staging", "file_mode"]
+__all__ = ["Staging", "atomic_write", "check_target", "check_targets", "file_mode", "install", "staged"]
 
 
 def file_mode():
@@ -51,9 +51,8 @@ def _target_problem(path, force, suffix, create_parents):
             return f"{path}: the file name must end in {' or '.join(suffixes)}"
     if path.is_dir():
         return f"{path} is a folder; expected a file name"
-    if path.exists() or path.is_symlink():
-        if not force:
-            return f"{path} exists already; not overwriting it (use --force)"
+    if (path.exists() or path.is_symlink()) and not force:
+        return f"{path} exists already; not overwriting it (use --force)"
     parent = path.parent
     if not parent.exists():
         if not create_parents:

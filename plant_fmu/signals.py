@@ -26,8 +26,17 @@ import numpy as np
 
 from .exceptions import FMUError, SpecError
 
-__all__ = ["as_sigma", "parse_sigma_text", "schedule_to_sigma", "check_sigma_modes", "check_samples",
-           "available_memory", "result_bytes", "sigma_from_switching_fmu", "fmu_mode_count"]
+__all__ = [
+    "as_sigma",
+    "available_memory",
+    "check_samples",
+    "check_sigma_modes",
+    "fmu_mode_count",
+    "parse_sigma_text",
+    "result_bytes",
+    "schedule_to_sigma",
+    "sigma_from_switching_fmu",
+]
 
 _DICT_FIELDS = {"rule", "per_sample", "schedule", "samples"}
 # fraction of the available memory one run may plan to use

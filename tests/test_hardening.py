@@ -3,6 +3,7 @@
 import ast
 import copy
 import io
+import itertools
 import json
 import os
 import subprocess
@@ -19,8 +20,14 @@ from plant_fmu import exceptions as exc_module
 from plant_fmu import spec_from_dict
 from plant_fmu.exceptions import OutputError, SpecError, SpecTypeError, SwregError
 from plant_fmu.files import atomic_write, check_targets, file_mode, staged
-from plant_fmu.signals import (as_sigma, check_samples, fmu_mode_count, parse_sigma_text, result_bytes,
-                               sigma_from_switching_fmu)
+from plant_fmu.signals import (
+    as_sigma,
+    check_samples,
+    fmu_mode_count,
+    parse_sigma_text,
+    result_bytes,
+    sigma_from_switching_fmu,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMA = [2] * 12 + [1] * 8  # not the example's signal
@@ -78,7 +85,7 @@ def test_reproduce_reports_its_phases(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         reproduce(tmp_path / "o", progress=lambda phase, elapsed: seen.append((phase, elapsed)))
     assert [p for p, _ in seen] == list(PHASES[:PHASES.index("co-simulating") + 1])
-    assert all(b >= a >= 0 for (_, a), (_, b) in zip(seen, seen[1:]))
+    assert all(b >= a >= 0 for (_, a), (_, b) in itertools.pairwise(seen))
     assert not (tmp_path / "o").exists()  # the staging folder and the folder created for it are gone
 
 
@@ -193,7 +200,7 @@ def test_startup_imports_only_the_standard_library():
     """Ctrl-C during start-up lands in main's handler: importing the CLI loads no numpy, fmpy or cvxpy."""
     code = ("import sys; import cosim.cli; "
             "print(sorted(m for m in ('numpy', 'cvxpy', 'fmpy', 'matplotlib') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
 
@@ -241,10 +248,9 @@ def test_file_helper_validates_all_targets_and_writes_atomically(tmp_path):
     msg = str(info.value)
     assert "a.txt exists already" in msg and "must end in .csv" in msg and "does not exist" in msg
     assert "given as two outputs" in msg
-    with pytest.raises(RuntimeError):
-        with staged([a, c], force=True) as stage:
-            stage[a].write_text("new")
-            raise RuntimeError("the build fails half-way")
+    with pytest.raises(RuntimeError), staged([a, c], force=True) as stage:
+        stage[a].write_text("new")
+        raise RuntimeError("the build fails half-way")
     assert a.read_text() == "old" and not c.exists()
     assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]  # no staging folder left
     with staged([a, c], force=True) as stage:
@@ -279,9 +285,9 @@ def test_csv_times_are_on_the_grid(tmp_path):
 
 @pytest.mark.parametrize("argv", [["--help"], ["doctor"], ["simulate", "--help"], ["export", "--help"]])
 def test_commands_without_lmis_do_not_import_cvxpy(argv):
-    code = ("import sys\nfrom cosim.cli import main\ntry:\n    main(%r)\nexcept SystemExit:\n    pass\n"
-            "print('cvxpy' in sys.modules, file=sys.stderr)" % (argv,))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    code = (f"import sys\nfrom cosim.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+            "print('cvxpy' in sys.modules, file=sys.stderr)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, timeout=120)
     assert r.stderr.strip().splitlines()[-1] == "False", r.stderr
 
 
@@ -291,7 +297,7 @@ def test_simulate_and_export_do_not_import_cvxpy(fmus, tmp_path, example_design)
              f"c1 = main(['simulate', {str(fmus['plant.fmu'])!r}, {str(fmus['regulator.fmu'])!r}, '--sigma', '1,2'])\n"
              f"c2 = main(['export', {str(design)!r}, '-o', {str(tmp_path / 'x')!r}, '--sigma', '1,2'])\n"
              "print(c1, c2, 'cvxpy' in sys.modules)")
-    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=False, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "0 0 False", r.stdout + r.stderr
 
@@ -415,6 +421,7 @@ def test_libcosim_tests_skip_without_libcosimpy(tmp_path):
     (blocker / "__init__.py").write_text("raise ImportError('libcosimpy blocked for this test')\n")
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "block"))
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "libcosim",
-                        "tests/test_interop.py"], capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+                        "tests/test_interop.py"], capture_output=True, text=True, cwd=ROOT, env=env, check=False,
+                       timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "4 skipped" in r.stdout and "failed" not in r.stdout, r.stdout
