@@ -34,14 +34,26 @@ def load_spec(path):
 
 
 def _version():
-    try:
-        from importlib.metadata import PackageNotFoundError, version
+    """swreg's version: the installed distribution's, else the package's own."""
+    from importlib import metadata
 
-        return version("swreg")
-    except (ImportError, PackageNotFoundError):
+    try:
+        return metadata.version("swreg")
+    except metadata.PackageNotFoundError:
         from plant_fmu import __version__
 
         return __version__
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, looked up only when asked for (start-up stays at the standard library)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"swreg {_version()}")
+        parser.exit()
 
 
 # the synthesis default, written out so that --help need not import the synthesis (and cvxpy);
@@ -148,7 +160,7 @@ def build_parser():
                                             "  swreg simulate out/plant.fmu out/regulator.fmu -o results.csv\n"
                                             "Set SWREG_DEBUG=1 to see a traceback on errors.",
                                      formatter_class=_Formatter)
-    parser.add_argument("--version", action="version", version=f"swreg {_version()}")
+    parser.add_argument("--version", action=_VersionAction, help="print swreg's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = _command(sub, "synthesize", "check solvability and synthesize a regulator",
@@ -436,20 +448,43 @@ def _print_warnings(caught):
             print(f"swreg: warning: {w.message}", file=sys.stderr)
 
 
+class _Interrupt:
+    """Counts Ctrl-C presses: an FMU running Python in this process (pythonfmu) turns the
+    KeyboardInterrupt raised inside it into fmi2Fatal, and the error that follows is reported
+    as the interruption it is."""
+
+    count = 0
+
+    @classmethod
+    def handler(cls, signum, frame):
+        cls.count += 1
+        raise KeyboardInterrupt
+
+
 def main(argv=None, out=None):
     """Run the command line; returns the exit code."""
+    import signal
+
+    previous = None
+    if threading.current_thread() is threading.main_thread() and \
+            signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        previous = signal.signal(signal.SIGINT, _Interrupt.handler)
+    _Interrupt.count = 0
     try:
         return _main(argv, out)
     except KeyboardInterrupt:
         print("swreg: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _main(argv, out):
     out = sys.stdout if out is None else out
     parser = build_parser()
     args = parser.parse_args(argv)
-    from plant_fmu.exceptions import NotSolvableError, SwregError, debug_enabled
+    from plant_fmu.exceptions import debug_enabled
 
     debug = debug_enabled()
     try:
@@ -460,27 +495,28 @@ def _main(argv, out):
             finally:
                 _print_warnings(caught)
         return code
-    except NotSolvableError as exc:
-        if debug:
-            raise
-        print(f"swreg: {exc}", file=sys.stderr)
-        return EXIT_FAIL
-    except (SwregError, OSError) as exc:
-        if debug:
-            raise
-        print(f"swreg: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except MemoryError:
-        if debug:
-            raise
-        print("swreg: error: out of memory; use fewer samples or a smaller system", file=sys.stderr)
-        return EXIT_USAGE
     except Exception as exc:
         if debug:
             raise
-        print(f"swreg: internal error ({type(exc).__name__}): {exc}; rerun with SWREG_DEBUG=1 for details",
-              file=sys.stderr)
-        return EXIT_INTERNAL
+        if _Interrupt.count:  # Ctrl-C inside an FMU surfaces as an FMU failure
+            raise KeyboardInterrupt from None
+        code, line = _one_line(exc)
+        print(line, file=sys.stderr)
+        return code
+
+
+def _one_line(exc):
+    """The exit code and the one line that report ``exc``."""
+    from plant_fmu.exceptions import NotSolvableError, SwregError
+
+    if isinstance(exc, NotSolvableError):
+        return EXIT_FAIL, f"swreg: {exc}"
+    if isinstance(exc, (SwregError, OSError)):
+        return EXIT_USAGE, f"swreg: error: {exc}"
+    if isinstance(exc, MemoryError):
+        return EXIT_USAGE, "swreg: error: out of memory; use fewer samples or a smaller system"
+    return EXIT_INTERNAL, (f"swreg: internal error ({type(exc).__name__}): {exc}; rerun with SWREG_DEBUG=1 "
+                           "for details")
 
 
 if __name__ == "__main__":

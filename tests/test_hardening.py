@@ -196,6 +196,25 @@ def test_ctrl_c_is_one_line(monkeypatch, capsys):
     assert code == 130 and err.strip() == "swreg: interrupted"
 
 
+def test_ctrl_c_inside_an_fmu_is_reported_as_an_interruption(monkeypatch, capsys):
+    """pythonfmu turns a KeyboardInterrupt inside the FMU into fmi2Fatal; the CLI still says 'interrupted'."""
+    import cosim.cli
+    from plant_fmu.exceptions import SimulationError
+
+    def fmu_swallows_ctrl_c(args, out):
+        try:
+            cosim.cli._Interrupt.handler(2, None)  # what Ctrl-C runs
+        except KeyboardInterrupt:
+            raise SimulationError("co-simulation failed at sample 9853: fmi2SetInteger failed (fatal)") from None
+
+    parser = cosim.cli.build_parser()
+    monkeypatch.setattr(cosim.cli, "build_parser", lambda: parser)
+    parser._subparsers._group_actions[0].choices["doctor"].set_defaults(func=fmu_swallows_ctrl_c)
+    monkeypatch.delenv("SWREG_DEBUG", raising=False)
+    code, _, err = cli("doctor", capsys=capsys)
+    assert code == 130 and err.strip() == "swreg: interrupted"
+
+
 def test_startup_imports_only_the_standard_library():
     """Ctrl-C during start-up lands in main's handler: importing the CLI loads no numpy, fmpy or cvxpy."""
     code = ("import sys; import cosim.cli; "
