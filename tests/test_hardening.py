@@ -444,3 +444,12 @@ def test_libcosim_tests_skip_without_libcosimpy(tmp_path):
                        timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "4 skipped" in r.stdout and "failed" not in r.stdout, r.stdout
+
+
+def test_cosimulate_takes_every_form_of_sigma(fmus):
+    """The master's parse_sigma now goes through as_sigma too (it failed on a "samples" key before)."""
+    from cosim.master import cosimulate
+
+    res = cosimulate(fmus["plant.fmu"], fmus["regulator.fmu"], {"per_sample": [1, 1, 2], "samples": 3},
+                     progress=False)
+    assert res.sigma.tolist() == [1, 1, 2]
