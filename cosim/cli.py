@@ -4,7 +4,8 @@ Errors are one line on stderr and a non-zero exit code, never a traceback
 (set ``SWREG_DEBUG=1`` to see one).  Only the standard library is imported at
 start-up; each command imports what it needs (only ``synthesize``,
 ``verify`` and ``reproduce`` import cvxpy), so ``swreg --help`` is quick and a
-Ctrl-C at any time ends with ``swreg: interrupted``.
+Ctrl-C from the moment the command line runs ends with ``swreg: interrupted``
+(exit 130).
 """
 
 import argparse
@@ -28,6 +29,7 @@ def _swreg_error(message):
 
 
 def load_spec(path):
+    """:func:`plant_fmu.spec.load_spec`, imported when first needed."""
     from plant_fmu.spec import load_spec as load
 
     return load(path)
@@ -57,7 +59,7 @@ class _VersionAction(argparse.Action):
 
 
 # the synthesis default, written out so that --help need not import the synthesis (and cvxpy);
-# tests/test_cli_hardening.py checks it against regulator_fmu.synthesis.DEFAULT_ALPHA
+# tests/test_hardening.py checks it against regulator_fmu.synthesis.DEFAULT_ALPHA
 HELP_DEFAULT_ALPHA = 0.9
 
 
