@@ -268,6 +268,8 @@ def parse_sigma_text(text, samples=None, n_modes=None, samples_name="--samples")
     """
     if not isinstance(text, str):
         raise SpecError(f"switching signal text must be a string; got {type(text).__name__}")
+    if samples is not None and (not _is_int(samples) or samples < 1):
+        raise SpecError(f"{samples_name} must be a positive integer; got {samples!r}")
     full = text
     text = text.strip()
     if not text:

@@ -123,6 +123,8 @@ def test_precise_schedule_error_is_kept(capsys):
     assert err.strip() == "swreg: error: sigma schedule entry 2 starts at sample 200, past the last sample 99"
     with pytest.raises(SpecError, match="mode 'two' is not an integer"):
         parse_sigma_text("1,two")
+    with pytest.raises(SpecError, match="--samples must be a positive integer; got 0"):
+        parse_sigma_text("schedule:0=1", samples=0)
 
 
 def test_simulate_checks_sigma_against_the_fmus_modes_before_starting(fmus, tmp_path, capsys):
