@@ -376,10 +376,13 @@ def test_every_error_derives_from_swreg_error():
         obj = getattr(exc_module, name)
         if isinstance(obj, type):
             assert issubclass(obj, SwregError) and issubclass(obj, (ValueError, TypeError)) or obj is SwregError
-    # no bare built-in exception is raised in plant_fmu or cosim
+    # no bare built-in exception is raised in plant_fmu or cosim (the FMU slaves are self-contained: they run
+    # inside the FMUs without swreg, and report faults through the FMI logger)
     builtin = {"ValueError", "TypeError", "RuntimeError", "Exception", "KeyError", "IndexError"}
     for folder in ("plant_fmu", "cosim"):
-        for path in (ROOT / folder).glob("*.py"):
+        for path in (ROOT / folder).rglob("*.py"):
+            if path.name.endswith("_slave.py"):
+                continue
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call):
                     name = getattr(node.exc.func, "id", None)
