@@ -6,6 +6,7 @@ import io
 import itertools
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -448,7 +449,8 @@ def test_libcosim_tests_skip_without_libcosimpy(tmp_path):
                         "tests/test_interop.py"], capture_output=True, text=True, cwd=ROOT, env=env, check=False,
                        timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "4 skipped" in r.stdout and "failed" not in r.stdout, r.stdout
+    assert re.search(r"\b[1-9]\d* skipped", r.stdout) and "passed" not in r.stdout and "failed" not in r.stdout, \
+        r.stdout
 
 
 def test_cosimulate_takes_every_form_of_sigma(fmus):
