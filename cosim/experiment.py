@@ -92,8 +92,9 @@ def _experiment_sigma(spec, sigma, fallback_to_example):
         return as_sigma(sigma, spec.n_modes)
     if spec.experiment is not None and spec.experiment.sigma is not None:
         return spec.experiment.sigma
-    if fallback_to_example:
-        return as_sigma(default_spec().experiment.sigma, spec.n_modes)
+    example = default_spec().experiment.sigma
+    if fallback_to_example and int(example.max()) <= spec.n_modes:
+        return example
     raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
 
 
