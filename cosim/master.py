@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.exceptions import FMUError, SimulationError
-from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, groups_of
-from plant_fmu.spec import parse_sigma
+from plant_fmu.exceptions import FMUError, SimulationError, debug_enabled
+from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, SWITCHING_ROLE, groups_of
+from plant_fmu.signals import as_sigma
 
 from .results import Results
 
-__all__ = ["cosimulate", "FMUInstance", "indexed_count"]
+__all__ = ["cosimulate", "FMUInstance", "indexed_count", "switching_table"]
 
 _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
@@ -188,6 +188,10 @@ def _check_role(inst, role):
     return {g: len(groups[g]) for g in role.inputs + role.outputs}
 
 
+class _CallFailed(SimulationError):
+    """An FMI call of the loop returned fmi2Discard or worse (reported with the FMUs' log by the master)."""
+
+
 class _Loop:
     """The closed loop's FMI calls, prepared once.
 
@@ -292,7 +296,7 @@ class _Loop:
 
     @staticmethod
     def _fail(call):
-        raise RuntimeError(f"{call} failed")
+        raise _CallFailed(f"{call} failed")
 
 
 def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=0.0, step=None,
@@ -340,11 +344,7 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
     ``sigma(k), e(k) -> u(k)``.  The value references and buffers are prepared
     once, so a sample costs eight FMI calls and no allocation.
     """
-    if isinstance(sigma, dict):
-        sigma = parse_sigma({"schedule": sigma["schedule"]}, samples=sigma.get("samples")) \
-            if "schedule" in sigma else parse_sigma(sigma)
-    else:
-        sigma = parse_sigma(list(np.asarray(sigma).tolist()))
+    sigma = as_sigma(sigma)
     plant = FMUInstance(Path(plant_fmu), "plant", call_logger=fmi_call_logger)
     reg = FMUInstance(Path(regulator_fmu), "regulator", call_logger=fmi_call_logger)
     loop = None
@@ -372,13 +372,51 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         time = t0 + h * np.arange(K)
         return Results(time=time, sigma=sigma.copy(), e=out[:, :p], y=out[:, p:2 * p], r=out[:, 2 * p:],
                        u=u_out)
-    except (SimulationError, FMUError):
-        raise
+    except (SimulationError, FMUError) as exc:
+        if not isinstance(exc, _CallFailed):
+            raise
+        logs = "; ".join(f"{inst.name}: {inst.messages()}" for inst in (plant, reg) if inst.messages())
+        raise SimulationError(f"co-simulation failed at sample {loop.k}: {exc}" + (f" ({logs})" if logs else "")) \
+            from None
     except Exception as exc:  # noqa: BLE001 - fmpy signals failures with plain exceptions
         logs = "; ".join(f"{inst.name}: {inst.messages()}" for inst in (plant, reg) if inst.messages())
         k = getattr(loop, "k", -1)
         where = f" at sample {k}" if k >= 0 else ""
-        raise SimulationError(f"co-simulation failed{where}: {exc}" + (f" ({logs})" if logs else "")) from None
+        raise SimulationError(f"co-simulation failed{where}: {exc}" + (f" ({logs})" if logs else "")) \
+            from (exc if debug_enabled() else None)
     finally:
         for inst in (reg, plant):
             inst.close()
+
+
+def switching_table(switching_fmu):
+    """The per-sample modes of a switching FMU (swreg's interface: Integer output ``sigma``, ``samples``).
+
+    The FMU is run for ``samples`` samples and ``sigma`` read at each, so this
+    works for either backend (and for any FMU with that interface).
+
+    Raises
+    ------
+    FMUError, SimulationError
+    """
+    inst = FMUInstance(Path(switching_fmu), "switching")
+    try:
+        inst.open()
+        _check_role(inst, SWITCHING_ROLE)
+        if "samples" not in inst.vr:
+            raise FMUError(f"{inst.path.name} is not a switching FMU of swreg (no 'samples')")
+        inst.initialize()
+        samples = int(inst.fmu.getInteger(inst.refs(["samples"]))[0])
+        ts = float(inst.fmu.getReal(inst.refs(["Ts"]))[0])
+        ref = inst.refs(["sigma"])
+        table = np.empty(samples, dtype=int)
+        for k in range(samples):
+            table[k] = inst.fmu.getInteger(ref)[0]
+            inst.fmu.doStep(k * ts, ts)
+        return table
+    except (FMUError, SimulationError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - fmpy signals failures with plain exceptions
+        raise FMUError(f"cannot read the switching table of {switching_fmu}: {exc}") from None
+    finally:
+        inst.close()

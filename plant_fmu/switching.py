@@ -6,7 +6,7 @@ import numpy as np
 
 from .exceptions import SpecError
 from .fmi import DEFAULT_BACKEND, FMUModel, InterfaceBuilder, export_fmu
-from .spec import parse_sigma
+from .signals import as_sigma
 
 __all__ = ["build_switching_fmu", "switching_interface", "switching_model"]
 
@@ -58,11 +58,7 @@ def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=Fals
         Check the modes against ``1..n_modes``.
     backend : {"native", "pythonfmu"}
     """
-    if isinstance(sigma, dict):
-        samples = sigma.get("samples")
-        sigma = parse_sigma({k: v for k, v in sigma.items() if k != "samples"}, n_modes, samples)
-    else:
-        sigma = parse_sigma(list(np.asarray(sigma).tolist()), n_modes)
+    sigma = as_sigma(sigma, n_modes)
     if not (np.isfinite(sampling_time) and sampling_time > 0):
         raise SpecError(f"sampling time must be a positive number of seconds; got {sampling_time!r}")
     return export_fmu(switching_model(sigma.tolist(), sampling_time), dest, backend=backend, overwrite=overwrite)

@@ -638,3 +638,14 @@ def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.count("\nok ") >= 30 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")
+
+
+def test_cli_backend_choices_are_the_backends():
+    """The CLI spells the backends out (its start-up imports nothing of swreg); they must be the real ones."""
+    from cosim.cli import build_parser
+    from plant_fmu.fmi import BACKENDS, DEFAULT_BACKEND
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for cmd in ("export", "reproduce"):
+        opt = next(a for a in sub.choices[cmd]._actions if a.dest == "backend")
+        assert tuple(opt.choices) == BACKENDS and opt.default == DEFAULT_BACKEND

@@ -9,8 +9,6 @@
   provide Python and numpy (:mod:`plant_fmu.fmi.pythonfmu_backend`).
 """
 
-from pathlib import Path
-
 from ..exceptions import FMUError
 from .interface import (PLANT_ROLE, REGULATOR_ROLE, SWITCHING_ROLE, Interface, InterfaceBuilder, Role, Variable,
                         groups_of, indexed)
@@ -26,14 +24,9 @@ DEFAULT_BACKEND = "native"
 
 def check_destination(dest, overwrite):
     """Return ``dest`` as a Path ending in ``.fmu``; refuse an existing file unless ``overwrite``."""
-    dest = Path(dest)
-    if dest.suffix != ".fmu":
-        raise FMUError(f"FMU file name must end in .fmu; got {dest}")
-    if dest.exists() and not overwrite:
-        raise FMUError(f"{dest} exists already; not overwriting it")
-    if not dest.parent.is_dir():
-        raise FMUError(f"folder {dest.parent} does not exist")
-    return dest
+    from ..files import check_target
+
+    return check_target(dest, overwrite, suffix=".fmu", error=FMUError)
 
 
 def check_backend(backend):

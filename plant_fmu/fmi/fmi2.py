@@ -2,7 +2,7 @@
 
 from xml.etree import ElementTree as ET
 
-__all__ = ["model_description_xml", "model_structure", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE"]
+__all__ = ["model_description_xml", "model_structure", "range_attributes", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE"]
 
 LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError")
 BINARY_DIR = "linux64"
@@ -12,6 +12,11 @@ GLUE = "fmi2_glue.c"
 
 def _num(value):
     return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def range_attributes(variable):
+    """``{"min": ..., "max": ...}`` of a variable's declared range (what is declared)."""
+    return {k: _num(getattr(variable, k)) for k in ("min", "max") if getattr(variable, k) is not None}
 
 
 def model_structure(interface, parent=None):
@@ -71,6 +76,7 @@ def model_description_xml(interface, guid, model_identifier, source_files, gener
         if v.start is not None and v.initial != "calculated" and v.causality not in ("output",
                                                                                      "calculatedParameter"):
             typ["start"] = _num(v.start)
+        typ.update(range_attributes(v))
         ET.SubElement(sv, v.type, typ)
     model_structure(interface, root)
     ET.indent(root)

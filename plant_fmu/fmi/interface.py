@@ -50,6 +50,8 @@ class Variable:
     description : str
     group : str
         The indexed group (``"e"`` for ``e[2]``) or the name itself.
+    min, max : float or int or None
+        The declared range (for ``sigma``: ``0..N``, 0 standing for "unset").
     """
 
     name: str
@@ -61,6 +63,8 @@ class Variable:
     start: object = None
     description: str = ""
     group: str = ""
+    min: object = None
+    max: object = None
 
     @property
     def settable(self):
@@ -141,7 +145,8 @@ class Interface:
         return {"kind": self.kind, "model_name": self.model_name, "description": self.description,
                 "variables": [{"name": v.name, "vr": v.vr, "type": v.type, "causality": v.causality,
                                "variability": v.variability, "initial": v.initial, "start": v.start,
-                               "description": v.description, "group": v.group} for v in self.variables],
+                               "description": v.description, "group": v.group, "min": v.min, "max": v.max}
+                              for v in self.variables],
                 "outputs": {k: list(d) for k, d in self.outputs.items()},
                 "initial_unknowns": {k: list(d) for k, d in self.initial_unknowns.items()},
                 "default_experiment": list(self.default_experiment)}
@@ -157,7 +162,7 @@ class InterfaceBuilder:
         self.initial_unknowns = {}
 
     def add(self, group, count=None, *, type="Real", causality, variability, initial=None, start=None,
-            description=""):
+            description="", min=None, max=None):
         """Add a scalar (``count=None``) or an indexed group ``group[1..count]``.
 
         ``description`` may contain ``{j}`` (the 1-based index); ``start`` may be a
@@ -170,13 +175,14 @@ class InterfaceBuilder:
                 s = int(s) if type == "Integer" else float(s)
             self._vars.append(Variable(name=name, vr=len(self._vars), type=type, causality=causality,
                                        variability=variability, initial=initial, start=s,
-                                       description=description.format(j=j + 1), group=group))
+                                       description=description.format(j=j + 1), group=group, min=min,
+                                       max=max))
         return names
 
     def add_mode_input(self, n_modes):
         """The switching signal's input ``sigma`` and the parameter ``sigma_when_unset`` of a switched model."""
-        self.add("sigma", type="Integer", causality="input", variability="discrete", start=1,
-                 description=f"active mode 1..{n_modes} (switching signal)")
+        self.add("sigma", type="Integer", causality="input", variability="discrete", start=1, min=0, max=n_modes,
+                 description=f"active mode 1..{n_modes} (switching signal; 0: unset, see sigma_when_unset)")
         self.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact",
                  start=0, description="mode to use while sigma is 0, for engines that start their connections at "
                                       "zero (e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")

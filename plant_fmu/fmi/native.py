@@ -32,6 +32,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..exceptions import FMUError
+from ..files import install
 from . import fmi2
 
 __all__ = ["build_native_fmu", "find_compiler", "C_DIR", "compile_flags"]
@@ -213,15 +214,10 @@ def build_native_fmu(model, dest, version=fmi2):
         (root / "modelDescription.xml").write_bytes(xml)
         compile_binary(root / "sources", c_files, root / "binaries" / version.BINARY_DIR /
                        f"{model.model_identifier}.so", compiler)
-        staged = Path(tempfile.mkstemp(suffix=".fmu", dir=dest.parent)[1])
-        try:
-            with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
-                for path in sorted(root.rglob("*")):
-                    if path.is_file():
-                        z.write(path, path.relative_to(root).as_posix())
-            os.chmod(staged, 0o644)
-            os.replace(staged, dest)
-        finally:
-            if staged.exists():
-                staged.unlink()
+        staged = Path(tmp) / dest.name
+        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
+            for path in sorted(root.rglob("*")):
+                if path.is_file():
+                    z.write(path, path.relative_to(root).as_posix())
+        install(staged, dest)
     return dest

@@ -22,6 +22,7 @@ from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
 from ..exceptions import FMUError
+from ..files import install
 from . import fmi2
 
 __all__ = ["build_pythonfmu_fmu", "module_names"]
@@ -37,12 +38,17 @@ def module_names(kind):
     return f"{tag}_{kind}", f"{tag}_base"
 
 
-def _rewrite_structure(xml_bytes, interface):
+def _rewrite_model_description(xml_bytes, interface):
+    """pythonfmu's modelDescription with the declared ranges and ModelStructure of ``interface``."""
     root = ET.fromstring(xml_bytes)
-    names = [sv.get("name") for sv in root.find("ModelVariables").findall("ScalarVariable")]
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    names = [sv.get("name") for sv in svs]
     expected = [v.name for v in interface.variables]
     if names != expected:
         raise FMUError(f"pythonfmu wrote the variables {names[:4]}...; expected the declared {expected[:4]}...")
+    for sv, var in zip(svs, interface.variables):
+        for key, value in fmi2.range_attributes(var).items():
+            sv.find(var.type).set(key, value)
     old = root.find("ModelStructure")
     if old is not None:
         root.remove(old)
@@ -87,8 +93,7 @@ def build_pythonfmu_fmu(model, dest):
             for item in zin.infolist():
                 payload = zin.read(item.filename)
                 if item.filename == "modelDescription.xml":
-                    payload = _rewrite_structure(payload, model.interface)
+                    payload = _rewrite_model_description(payload, model.interface)
                 zout.writestr(item, payload)
-        staged.chmod(0o644)
-        shutil.move(str(staged), dest)  # a rename when on the same file system
+        install(staged, dest)
     return dest
