@@ -1,15 +1,41 @@
-"""The co-simulation master: plant.fmu + regulator.fmu on fmpy's FMI 2.0 API.
+"""The co-simulation master: plant.fmu + regulator.fmu, FMI 2.0 or FMI 3.0, on fmpy.
 
-At sample ``k`` (``t_k = t0 + k h``) the master sets ``sigma(k)`` on both
-FMUs, reads ``e(k)`` (and ``y``, ``r``) from the plant, sets the regulator's
-``e``, reads ``u(k)``, sets the plant's ``u`` and steps both FMUs from
-``t_k`` by ``h``.  Instances and extracted folders are always freed, also on
-error.  :func:`cosimulate` is the documented entry point and doubles as a
-test harness for any FMU pair with the same variable names.
+:func:`cosimulate` is the documented entry point and doubles as a test
+harness for any FMU pair with the same variable names.  It dispatches on the
+FMUs' ``fmiVersion`` and runs one of two couplings:
+
+``coupling="exact"`` (default): the paper's loop
+    At sample ``k`` (``t_k = t0 + k h``) ``sigma(k)`` goes to both FMUs,
+    ``e(k)`` from the plant to the regulator, ``u(k)`` back to the plant, then
+    both step from ``t_k`` by ``h``: the feedthrough ``sigma(k), e(k) -> u(k)``
+    is resolved at the sample.
+
+    - FMI 3.0: in Event Mode, where the standard allows setting inputs and
+      reading outputs in any order (:mod:`cosim.master_fmi3`).
+    - FMI 2.0: in the slaveInitialized state, by ``fmi2SetInteger(sigma)``,
+      ``fmi2GetReal(e)``, ``fmi2SetReal(e)``, ``fmi2GetReal(u)``,
+      ``fmi2SetReal(u)``, ``fmi2DoStep``.  **FMI 2.0 does not allow it**: no
+      ``fmi2GetXXX`` may follow an ``fmi2SetXXX`` without an ``fmi2DoStep`` in
+      between (FMI 2.0.5, 4.2.4).  swreg's FMUs answer such a read with the
+      outputs of the inputs just set (they compute outputs on read), so the
+      loop is exact with them; with other FMUs the master warns
+      (:class:`ExactCouplingWarning`) and the result depends on the FMU.
+
+``coupling="jacobi"``: the conforming order of libcosim
+    Initial values are exchanged in Initialization Mode (where get and set may
+    be interleaved); then each sample reads all outputs after the previous
+    step, sets all inputs and steps both FMUs.  FMI 3.0 FMUs are instantiated
+    with ``eventModeUsed = fmi3False`` and stay in Step Mode.  A feedthrough
+    reaches the other FMU one sample late: at a switching instant ``k`` the
+    plant gets ``u(k)`` computed with ``sigma(k-1)``.  Its numpy model is
+    :func:`cosim.transfer.jacobi_transfer_model`.
+
+Instances and extracted folders are always freed, also on error.
 """
 
 import shutil
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,9 +47,33 @@ from plant_fmu.spec import parse_sigma
 
 from .results import Results
 
-__all__ = ["cosimulate", "FMUInstance", "indexed_count"]
+__all__ = ["cosimulate", "FMUInstance", "indexed_count", "COUPLINGS", "ExactCouplingWarning", "is_swreg_fmu"]
 
 _LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+#: the couplings of :func:`cosimulate`
+COUPLINGS = ("exact", "jacobi")
+
+
+class ExactCouplingWarning(UserWarning):
+    """``coupling="exact"`` on FMI 2.0 FMUs that swreg did not write.
+
+    The exact FMI 2.0 loop reads outputs after setting inputs without a step in
+    between, which FMI 2.0 does not allow; swreg's FMUs answer it, other FMUs
+    may return stale values or refuse.
+    """
+
+
+def is_swreg_fmu(md):
+    """True when swreg wrote the FMU described by ``md`` (fmpy's ModelDescription).
+
+    The native backend writes ``generationTool="swreg <version>"``; the
+    pythonfmu backend writes ``generationTool="PythonFMU ..."`` with
+    ``author="swreg"``.
+    """
+    tool = (md.generationTool or "").strip()
+    return tool.startswith("swreg ") or tool == "swreg" or (tool.startswith("PythonFMU") and
+                                                            (md.author or "").strip() == "swreg")
 
 
 def indexed_count(names, prefix):
@@ -85,15 +135,20 @@ class FMUInstance:
         self._instantiated = True
         return self
 
-    def initialize(self, start_time=0.0, parameters=None):
-        """Set up the experiment, set Real ``parameters`` (name -> value) and leave initialization mode."""
+    def enter_initialization(self, start_time=0.0, parameters=None):
+        """Set up the experiment, enter initialization mode and set Real ``parameters`` (name -> value)."""
         self.fmu.setupExperiment(startTime=start_time)
         self.fmu.enterInitializationMode()
+        self._initialized = True
         if parameters:
             names = list(parameters)
             self.fmu.setReal(self.refs(names), [float(parameters[n]) for n in names])
+        return self
+
+    def initialize(self, start_time=0.0, parameters=None):
+        """Set up the experiment, set Real ``parameters`` (name -> value) and leave initialization mode."""
+        self.enter_initialization(start_time, parameters)
         self.fmu.exitInitializationMode()
-        self._initialized = True
         return self
 
     def refs(self, names):
@@ -266,6 +321,43 @@ class _Loop:
                 self._fail("regulator fmi2DoStep")
             bar.update(k)
 
+    def run_jacobi(self, sigma, t0, h, out, u_out, bar):
+        """The conforming FMI 2.0 order: read all outputs (after the previous step), set all inputs, step both."""
+        from ctypes import addressof
+
+        pc, rc = self.pf.component, self.rf.component
+        pc = pc if isinstance(pc, int) else pc.value if hasattr(pc, "value") else pc
+        rc = rc if isinstance(rc, int) else rc.value if hasattr(rc, "value") else rc
+        p_set_int, p_get, p_set, p_step = self._raw(self.pf)
+        r_set_int, r_get, r_set, r_step = self._raw(self.rf)
+        a = addressof
+        p_sigma, r_sigma, p_out, p_u = a(self.p_sigma), a(self.r_sigma), a(self.p_out), a(self.p_u)
+        r_u, r_e, sig = a(self.r_u), a(self.r_e), a(self.sigma)
+        sig_buf = self.sigma
+        p, m, n3 = self.p, self.m, 3 * self.p
+        out_row, u_row = out.ctypes.data, u_out.ctypes.data
+        out_stride, u_stride = out.strides[0], u_out.strides[0]
+        for k in range(sigma.shape[0]):
+            self.k = k
+            t = t0 + k * h
+            o, u = out_row + k * out_stride, u_row + k * u_stride
+            if p_get(pc, p_out, n3, o) > 1:
+                self._fail("plant fmi2GetReal(e, y, r)")
+            if r_get(rc, r_u, m, u) > 1:
+                self._fail("regulator fmi2GetReal(u)")
+            sig_buf[0] = int(sigma[k])
+            if p_set_int(pc, p_sigma, 1, sig) > 1 or r_set_int(rc, r_sigma, 1, sig) > 1:
+                self._fail("fmi2SetInteger(sigma)")
+            if r_set(rc, r_e, p, o) > 1:
+                self._fail("regulator fmi2SetReal(e)")
+            if p_set(pc, p_u, m, u) > 1:
+                self._fail("plant fmi2SetReal(u)")
+            if p_step(pc, t, h, 1) > 1:
+                self._fail("plant fmi2DoStep")
+            if r_step(rc, t, h, 1) > 1:
+                self._fail("regulator fmi2DoStep")
+            bar.update(k)
+
     def _run_logged(self, sigma, t0, h, out, u_out, bar):
         """The same loop through fmpy's wrappers, which log every call to ``fmiCallLogger``."""
         pf, rf = self.pf, self.rf
@@ -293,18 +385,40 @@ class _Loop:
         raise RuntimeError(f"{call} failed")
 
 
+def _fmi_version(path):
+    """``"2.0"`` or ``"3.0"`` (anything else is refused by the instance classes), from the modelDescription."""
+    from fmpy import read_model_description
+
+    path = Path(path)
+    if not path.is_file():
+        raise FMUError(f"FMU file {path} does not exist")
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - fmpy raises many kinds for a bad file
+        raise FMUError(f"{path} is not a readable FMU: {exc}") from None
+    return md.fmiVersion, md
+
+
+def _sampling_time(inst, version):
+    if "Ts" not in inst.vr:
+        return None
+    get = inst.fmu.getFloat64 if version == "3.0" else inst.fmu.getReal
+    return get(inst.refs(["Ts"]))[0]
+
+
 def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=0.0, step=None,
-               progress=True):
+               progress=True, coupling="exact"):
     """Co-simulate a plant FMU and a regulator FMU under a switching signal.
 
     Parameters
     ----------
     plant_fmu, regulator_fmu : path
-        FMI 2.0 co-simulation FMUs with swreg's interface
-        (:data:`plant_fmu.fmi.PLANT_ROLE`, :data:`plant_fmu.fmi.REGULATOR_ROLE`):
-        the plant has inputs ``u[1..m]``, ``sigma`` and outputs ``e``, ``y``, ``r``
-        (``[1..p]``); the regulator has inputs ``e[1..p]``, ``sigma`` and
-        outputs ``u[1..m]``.  Either backend, or FMUs of your own.
+        FMI 2.0 or FMI 3.0 co-simulation FMUs (both of the same version) with
+        swreg's interface (:data:`plant_fmu.fmi.PLANT_ROLE`,
+        :data:`plant_fmu.fmi.REGULATOR_ROLE`): the plant has inputs
+        ``u[1..m]``, ``sigma`` and outputs ``e``, ``y``, ``r`` (``[1..p]``);
+        the regulator has inputs ``e[1..p]``, ``sigma`` and outputs
+        ``u[1..m]``.  Either backend, or FMUs of your own.
     sigma : sequence of int or dict
         Mode per sample, or ``{"schedule": [[k0, mode], ...], "samples": K}``.
     x0, xg0, xr0 : array_like, optional
@@ -315,11 +429,18 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         Communication step; defaults to the FMUs' ``Ts``.
     progress : bool
         Show a progress bar on a terminal for long runs.
+    coupling : {"exact", "jacobi"}
+        ``"exact"``: the paper's loop (FMI 3.0: in Event Mode; FMI 2.0: relies
+        on the FMUs answering reads after writes, warns with
+        :class:`ExactCouplingWarning` when they are not swreg's).
+        ``"jacobi"``: the conforming order of libcosim (see the module docstring).
 
     Returns
     -------
     Results
-        One row per sample ``t_k = t0 + k h``, ``k = 0 .. K-1``.
+        One row per sample ``t_k = t0 + k h``, ``k = 0 .. K-1``: the outputs
+        the master read at ``t_k`` (for ``"jacobi"``: after the step to
+        ``t_k``, before the inputs of sample ``k`` were set).
 
     Raises
     ------
@@ -328,32 +449,60 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
 
     Notes
     -----
-    At sample ``k`` the master sets ``sigma(k)`` on both FMUs, reads ``e(k)``
-    from the plant, sets it on the regulator, reads ``u(k)`` and sets it on the
-    plant, then steps both: the paper's loop, with its feedthrough
-    ``sigma(k), e(k) -> u(k)``.  The value references and buffers are prepared
-    once, so a sample costs eight FMI calls and no allocation.
+    The value references and buffers are prepared once; a sample costs eight
+    FMI calls on FMI 2.0 and fourteen on FMI 3.0 in Event Mode (enter Event
+    Mode, set sigma, exchange, update discrete states, enter Step Mode and
+    step on each FMU), and no allocation.
     """
+    if coupling not in COUPLINGS:
+        raise SimulationError(f"unknown coupling {coupling!r}; expected one of {', '.join(COUPLINGS)}")
     if isinstance(sigma, dict):
         sigma = parse_sigma({"schedule": sigma["schedule"]}, samples=sigma.get("samples")) \
             if "schedule" in sigma else parse_sigma(sigma)
     else:
         sigma = parse_sigma(list(np.asarray(sigma).tolist()))
-    plant = FMUInstance(Path(plant_fmu), "plant")
-    reg = FMUInstance(Path(regulator_fmu), "regulator")
+    (pv, pmd), (rv, rmd) = _fmi_version(plant_fmu), _fmi_version(regulator_fmu)
+    if pv != rv:
+        raise SimulationError(f"the plant is an FMI {pv} FMU and the regulator an FMI {rv} FMU; the master couples "
+                              "two FMUs of the same FMI version")
+    if pv == "2.0" and coupling == "exact":
+        foreign = [Path(f).name for f, md in ((plant_fmu, pmd), (regulator_fmu, rmd)) if not is_swreg_fmu(md)]
+        if foreign:
+            warnings.warn(f"coupling='exact' reads outputs after setting inputs without an fmi2DoStep in between, "
+                          f"which FMI 2.0 does not allow (FMI 2.0.5, 4.2.4); swreg's FMUs answer it, but "
+                          f"{' and '.join(foreign)} {'is' if len(foreign) == 1 else 'are'} not swreg's: the result "
+                          f"depends on how {'it answers' if len(foreign) == 1 else 'they answer'} "
+                          "(use coupling='jacobi' or FMI 3.0 FMUs)", ExactCouplingWarning, stacklevel=2)
+    if pv == "3.0":
+        from .master_fmi3 import FMU3Instance, Loop3, initial_exchange
+
+        plant, reg = FMU3Instance(Path(plant_fmu), "plant"), FMU3Instance(Path(regulator_fmu), "regulator")
+        opened = [(plant, pmd), (reg, rmd)]
+    else:
+        from .master_fmi3 import initial_exchange
+
+        plant, reg = FMUInstance(Path(plant_fmu), "plant"), FMUInstance(Path(regulator_fmu), "regulator")
+        opened = [(plant, None), (reg, None)]
     loop = None
     try:
-        for inst in (plant, reg):
-            inst.open()
+        for inst, md in opened:
+            if pv == "3.0":
+                inst.open(event_mode=(coupling == "exact"), md=md)
+            else:
+                inst.open()
         sizes = _check_role(plant, PLANT_ROLE)
         p, m = sizes["e"], sizes["u"]
         rsizes = _check_role(reg, REGULATOR_ROLE)
         if rsizes["e"] != p or rsizes["u"] != m:
             raise SimulationError(f"interface mismatch: the plant has {p} errors and {m} inputs, the regulator "
                                   f"takes {rsizes['e']} errors and gives {rsizes['u']} inputs")
-        plant.initialize(t0, {**_params(plant, "x0", x0), **_params(plant, "xg0", xg0)})
-        reg.initialize(t0, _params(reg, "xr0", xr0))
-        ts = [inst.fmu.getReal(inst.refs(["Ts"]))[0] if "Ts" in inst.vr else None for inst in (plant, reg)]
+        plant.enter_initialization(t0, {**_params(plant, "x0", x0), **_params(plant, "xg0", xg0)})
+        reg.enter_initialization(t0, _params(reg, "xr0", xr0))
+        if coupling == "jacobi" and sigma.shape[0]:
+            initial_exchange(plant, reg, sigma[0])
+        ts = [_sampling_time(inst, pv) for inst in (plant, reg)]
+        plant.fmu.exitInitializationMode()
+        reg.fmu.exitInitializationMode()
         if ts[0] is not None and ts[1] is not None and abs(ts[0] - ts[1]) > 1e-12 * max(1.0, ts[0]):
             raise SimulationError(f"sampling times differ: plant Ts = {ts[0]!r} s, regulator Ts = {ts[1]!r} s")
         h = step if step is not None else (ts[0] if ts[0] is not None else plant.md.defaultExperiment.stepSize)
@@ -361,8 +510,13 @@ def cosimulate(plant_fmu, regulator_fmu, sigma, x0=None, xg0=None, xr0=None, t0=
         K = sigma.shape[0]
         out = np.empty((K, 3 * p))
         u_out = np.empty((K, m))
-        loop = _Loop(plant, reg, p, m)
-        loop.run(sigma, float(t0), h, out, u_out, _Progress(K, progress))
+        bar = _Progress(K, progress)
+        if pv == "3.0":
+            loop = Loop3(plant, reg, p, m)
+            (loop.run_event_mode if coupling == "exact" else loop.run_jacobi)(sigma, float(t0), h, out, u_out, bar)
+        else:
+            loop = _Loop(plant, reg, p, m)
+            (loop.run if coupling == "exact" else loop.run_jacobi)(sigma, float(t0), h, out, u_out, bar)
         time = t0 + h * np.arange(K)
         return Results(time=time, sigma=sigma.copy(), e=out[:, :p], y=out[:, p:2 * p], r=out[:, 2 * p:],
                        u=u_out)

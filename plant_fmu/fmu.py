@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from ._checks import as_vector
-from .fmi import DEFAULT_BACKEND, FMUModel, InterfaceBuilder, export_fmu
+from .fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, FMUModel, InterfaceBuilder, export_fmu
 
 __all__ = ["build_plant_fmu", "plant_fmu_data", "plant_interface", "plant_model"]
 
@@ -80,7 +80,8 @@ def plant_model(spec, x0=None, xg0=None, stop_time=None):
                     state_size=n + ng, slave_source=SLAVE, slave_data=data)
 
 
-def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND):
+def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND,
+                    fmi_version=DEFAULT_FMI_VERSION):
     """Export the switching plant with its exosystem as ``plant.fmu``.
 
     Parameters
@@ -96,6 +97,8 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
     backend : {"native", "pythonfmu"}
         Generated C (default; needs a C compiler at export, nothing at run time)
         or pythonfmu (needs Python and numpy in the host at run time).
+    fmi_version : {2, 3}
+        FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
 
     Returns
     -------
@@ -105,4 +108,5 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
     -----
     The variables are declared once in :func:`plant_interface`.
     """
-    return export_fmu(plant_model(spec, x0, xg0, stop_time), dest, backend=backend, overwrite=overwrite)
+    return export_fmu(plant_model(spec, x0, xg0, stop_time), dest, backend=backend, overwrite=overwrite,
+                      fmi_version=fmi_version)

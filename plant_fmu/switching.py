@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import SpecError
-from .fmi import DEFAULT_BACKEND, FMUModel, InterfaceBuilder, export_fmu
+from .fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, FMUModel, InterfaceBuilder, export_fmu
 from .spec import parse_sigma
 
 __all__ = ["build_switching_fmu", "switching_interface", "switching_model"]
@@ -43,7 +43,8 @@ def switching_model(sigma, sampling_time):
                     int_arrays=("swreg_table",))
 
 
-def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=False, backend=DEFAULT_BACKEND):
+def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=False, backend=DEFAULT_BACKEND,
+                        fmi_version=DEFAULT_FMI_VERSION):
     """Export a switching signal as ``switching.fmu`` (Integer output ``sigma``).
 
     Parameters
@@ -57,6 +58,8 @@ def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=Fals
     n_modes : int, optional
         Check the modes against ``1..n_modes``.
     backend : {"native", "pythonfmu"}
+    fmi_version : {2, 3}
+        FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
     """
     if isinstance(sigma, dict):
         samples = sigma.get("samples")
@@ -65,4 +68,5 @@ def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=Fals
         sigma = parse_sigma(list(np.asarray(sigma).tolist()), n_modes)
     if not (np.isfinite(sampling_time) and sampling_time > 0):
         raise SpecError(f"sampling time must be a positive number of seconds; got {sampling_time!r}")
-    return export_fmu(switching_model(sigma.tolist(), sampling_time), dest, backend=backend, overwrite=overwrite)
+    return export_fmu(switching_model(sigma.tolist(), sampling_time), dest, backend=backend, overwrite=overwrite,
+                      fmi_version=fmi_version)

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu._checks import as_vector
-from plant_fmu.fmi import DEFAULT_BACKEND, FMUModel, InterfaceBuilder, export_fmu
+from plant_fmu.fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, FMUModel, InterfaceBuilder, export_fmu
 
 __all__ = ["build_regulator_fmu", "regulator_fmu_data", "regulator_interface", "regulator_model"]
 
@@ -71,7 +71,8 @@ def regulator_model(design, xr0=None, stop_time=None):
                     arrays=arrays, state_size=design.nr, slave_source=SLAVE, slave_data=data)
 
 
-def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND):
+def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND,
+                        fmi_version=DEFAULT_FMI_VERSION):
     """Export a regulator design as ``regulator.fmu``.
 
     Parameters
@@ -85,9 +86,12 @@ def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None,
         Stop time of the DefaultExperiment (the spec's experiment length, else 100 samples).
     backend : {"native", "pythonfmu"}
         Generated C (default) or pythonfmu.
+    fmi_version : {2, 3}
+        FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
 
     Notes
     -----
     The variables are declared once in :func:`regulator_interface`.
     """
-    return export_fmu(regulator_model(design, xr0, stop_time), dest, backend=backend, overwrite=overwrite)
+    return export_fmu(regulator_model(design, xr0, stop_time), dest, backend=backend, overwrite=overwrite,
+                      fmi_version=fmi_version)

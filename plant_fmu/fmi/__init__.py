@@ -7,6 +7,10 @@
   nothing from the host beyond libc and libm (:mod:`plant_fmu.fmi.native`);
 - ``"pythonfmu"``: Python slaves run by pythonfmu inside the host, which must
   provide Python and numpy (:mod:`plant_fmu.fmi.pythonfmu_backend`).
+
+``fmi_version`` selects FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event
+Mode; only the native backend writes FMI 3.0 (one module per FMI version:
+:mod:`plant_fmu.fmi.fmi2`, :mod:`plant_fmu.fmi.fmi3`).
 """
 
 from pathlib import Path
@@ -16,12 +20,15 @@ from .interface import (PLANT_ROLE, REGULATOR_ROLE, SWITCHING_ROLE, Interface, I
                         groups_of, indexed)
 from .model import FMUModel
 
-__all__ = ["export_fmu", "check_destination", "BACKENDS", "DEFAULT_BACKEND", "FMUModel", "Interface",
+__all__ = ["export_fmu", "check_destination", "check_fmi_version", "BACKENDS", "DEFAULT_BACKEND", "FMI_VERSIONS",
+           "DEFAULT_FMI_VERSION", "FMUModel", "Interface",
            "InterfaceBuilder", "Variable", "Role", "indexed", "groups_of", "PLANT_ROLE", "REGULATOR_ROLE",
            "SWITCHING_ROLE"]
 
 BACKENDS = ("native", "pythonfmu")
 DEFAULT_BACKEND = "native"
+FMI_VERSIONS = (2, 3)
+DEFAULT_FMI_VERSION = 2
 
 
 def check_destination(dest, overwrite):
@@ -43,8 +50,17 @@ def check_backend(backend):
     return backend
 
 
-def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False):
-    """Write ``model`` as an FMI 2.0 Co-Simulation FMU with the chosen backend.
+def check_fmi_version(fmi_version, backend=DEFAULT_BACKEND):
+    """Return ``fmi_version`` as an int when ``backend`` can write it; a one-line error otherwise."""
+    if fmi_version not in FMI_VERSIONS:  # 3 == 3.0, so 3.0 is accepted too
+        raise FMUError(f"unknown FMI version {fmi_version!r}; expected 2 or 3")
+    if int(fmi_version) == 3 and backend != "native":
+        raise FMUError("FMI 3.0 FMUs are written by the native backend only; use --backend native")
+    return int(fmi_version)
+
+
+def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False, fmi_version=DEFAULT_FMI_VERSION):
+    """Write ``model`` as an FMI 2.0 or 3.0 Co-Simulation FMU with the chosen backend.
 
     Parameters
     ----------
@@ -52,17 +68,20 @@ def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False):
     dest : path
         The ``.fmu`` file; an existing one is kept unless ``overwrite``.
     backend : {"native", "pythonfmu"}
+    fmi_version : {2, 3}
+        FMI 3.0 (Co-Simulation with Event Mode) needs the native backend.
 
     Returns
     -------
     pathlib.Path
     """
     check_backend(backend)
+    fmi_version = check_fmi_version(fmi_version, backend)
     dest = check_destination(dest, overwrite)
     if backend == "native":
         from .native import build_native_fmu
 
-        return build_native_fmu(model, dest)
+        return build_native_fmu(model, dest, fmi_version=fmi_version)
     from .pythonfmu_backend import build_pythonfmu_fmu
 
     return build_pythonfmu_fmu(model, dest)

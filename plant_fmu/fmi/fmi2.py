@@ -2,8 +2,10 @@
 
 from xml.etree import ElementTree as ET
 
-__all__ = ["model_description_xml", "model_structure", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE"]
+__all__ = ["model_description_xml", "model_structure", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE",
+           "FMI_VERSION"]
 
+FMI_VERSION = "2.0"
 LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError")
 BINARY_DIR = "linux64"
 HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")

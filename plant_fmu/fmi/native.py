@@ -3,8 +3,9 @@
 An FMU is made of three kinds of C file, as in the Modelica Association's
 Reference-FMUs:
 
-- the shared FMI glue (``c/fmi2_glue.c``): state machine, value access,
-  faults, FMU state, serialization;
+- the shared FMI glue of the FMI version (``c/fmi2_glue.c`` or
+  ``c/fmi3_glue.c``): state machine, value access, faults, FMU state,
+  serialization;
 - one model file with the equations (``plant.c``, ``regulator.c``,
   ``switching.c``), written against ``c/swreg_model.h``;
 - generated ``model_config.h`` (sizes, value references) and ``model_data.c``
@@ -14,7 +15,7 @@ Reference-FMUs:
 All of them, the FMI headers (taken from the installed fmpy, with their
 BSD-2 licence text) and ``buildDescription.xml`` go into ``sources/``, so any
 tool or platform can rebuild the binary; ``binaries/linux64/<id>.so`` is
-compiled at export with the system C compiler (``$CC``, else ``cc`` or
+(FMI 3.0: ``binaries/x86_64-linux/<id>.so``) is compiled at export with the system C compiler (``$CC``, else ``cc`` or
 ``gcc``), ``-O2``, warning-free under ``-Wall -Wextra``, and needs nothing
 beyond libc and libm.
 """
@@ -32,15 +33,26 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..exceptions import FMUError
-from . import fmi2
+from . import fmi2, fmi3
 
-__all__ = ["build_native_fmu", "find_compiler", "C_DIR", "compile_flags"]
+__all__ = ["build_native_fmu", "find_compiler", "C_DIR", "compile_flags", "FMI_VERSIONS", "fmi_module"]
+
+#: FMI version -> the module with its modelDescription writer, glue, headers and binary folder
+FMI_VERSIONS = {2: fmi2, 3: fmi3}
 
 C_DIR = Path(__file__).resolve().parent / "c"
 GUID_NAMESPACE = uuid.UUID("5b0c3f1e-8f8e-4c52-9f7a-2f3f5f0a9a11")
 _TYPE = {"Real": "SWREG_REAL", "Integer": "SWREG_INTEGER"}
 _CAUSALITY = {"parameter": "SWREG_PARAMETER", "calculatedParameter": "SWREG_CALCULATED_PARAMETER",
               "input": "SWREG_INPUT", "output": "SWREG_OUTPUT"}
+
+
+def fmi_module(fmi_version):
+    """The module of ``fmi_version`` (2 or 3); a one-line :class:`FMUError` otherwise."""
+    try:
+        return FMI_VERSIONS[int(fmi_version)]
+    except (KeyError, TypeError, ValueError):
+        raise FMUError(f"unknown FMI version {fmi_version!r}; expected 2 or 3") from None
 
 
 def _c_number(x):
@@ -147,15 +159,15 @@ def _build_description(model_identifier, sources):
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
 
 
-def _guid(model, version_tag):
+def _guid(model, version):
     from .. import __version__
 
     h = hashlib.sha256()
-    h.update(json.dumps({"swreg": __version__, "fmi": version_tag, "id": model.model_identifier,
+    h.update(json.dumps({"swreg": __version__, "fmi": version.FMI_VERSION, "id": model.model_identifier,
                          "interface": model.interface.to_dict(), "defines": model.defines,
                          "arrays": {k: [float(x) for x in v] for k, v in model.arrays.items()}},
                         sort_keys=True).encode())
-    for path in (C_DIR / "swreg_model.h", C_DIR / fmi2.GLUE, Path(model.c_source)):
+    for path in (C_DIR / "swreg_model.h", C_DIR / version.GLUE, Path(model.c_source)):
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(GUID_NAMESPACE, h.hexdigest())) + "}"
 
@@ -192,8 +204,15 @@ def compile_binary(sources_dir, c_files, target, compiler=None):
     return r.stderr
 
 
-def build_native_fmu(model, dest, version=fmi2):
+def build_native_fmu(model, dest, fmi_version=2):
     """Generate, compile and zip one native FMU into ``dest`` (written atomically).
+
+    Parameters
+    ----------
+    model : FMUModel
+    dest : path
+    fmi_version : {2, 3}
+        FMI 2.0 or FMI 3.0 Co-Simulation (with Event Mode).
 
     Returns
     -------
@@ -201,9 +220,10 @@ def build_native_fmu(model, dest, version=fmi2):
     """
     from .. import __version__
 
+    version = fmi_module(fmi_version)
     dest = Path(dest)
     compiler = find_compiler()
-    guid = _guid(model, "2.0")
+    guid = _guid(model, version)
     with tempfile.TemporaryDirectory(prefix="swreg_native_") as tmp:
         root = Path(tmp) / "fmu"
         c_files = write_sources(model, root / "sources", guid, version)

@@ -1,0 +1,899 @@
+/*
+ * fmi3_glue.c: the FMI 3.0 Co-Simulation functions shared by swreg's native FMUs (swreg, MIT licence).
+ *
+ * The counterpart of fmi2_glue.c: one model file (plant.c, regulator.c or switching.c) supplies the
+ * equations through swreg_model.h; this file supplies the FMI 3.0 state machine (Instantiated,
+ * Initialization Mode, Event Mode, Step Mode, Terminated), value access, faults, FMU state and
+ * serialization.  No global mutable state: every instance carries its own data.
+ *
+ * Semantics (hasEventMode = true, no Clocks):
+ *   - the outputs are computed on read from the internal state at the current sample and the inputs as
+ *     they are now, in every mode; in Event Mode this is what FMI 3.0 asks (inputs set and outputs read
+ *     in any order); in Step Mode the standard forbids a get after a set without fmi3DoStep, and a
+ *     conforming importer sees the outputs of the inputs held over the last step;
+ *   - fmi3UpdateDiscreteStates changes nothing (the sample transition x(k) -> x(k+1) is done by
+ *     fmi3DoStep, with the inputs held) and never asks for another iteration or a time event;
+ *   - fmi3DoStep of h = k Ts advances k samples with the inputs held (as in FMI 2.0); it never returns
+ *     early and never asks for event handling.
+ *
+ * Faults never crash the host.  Each is logged through logMessage (when logging is on, as FMI 3.0
+ * requires) and answered with:
+ *   fmi3Discard  a step that is not a positive multiple of Ts, a sigma outside the modes, a non-finite
+ *                input (the step is refused, the state unchanged, the instance usable);
+ *   fmi3Error    a call in the wrong state, a set of a variable that is not settable in the current
+ *                state, an unknown value reference, a wrong number of values, a non-finite initial
+ *                state, an invalid sigma_when_unset, a step past the stop time, a bad FMU state, a
+ *                function this FMU does not provide.  A refused call changes nothing.
+ * fmi3Fatal is never returned.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "swreg_model.h"
+
+#define SWREG_STATE_MAGIC 0x33524753u /* "SGR3" */
+#define SWREG_MAX_STEPS 1000000000000LL
+#define VR_TIME N_VARS /* the independent variable: the value reference after the model's variables */
+
+typedef enum { PH_INSTANTIATED, PH_INITIALIZATION, PH_EVENT, PH_STEP, PH_TERMINATED } Phase;
+
+enum { CAT_WARNING = 1, CAT_DISCARD = 2, CAT_ERROR = 4, CAT_ALL = 7 };
+
+typedef struct {
+    ModelState st;
+    Phase phase;
+    double t0;
+    int stop_defined;
+    double stop;
+} Snapshot;
+
+typedef struct {
+    Snapshot d;
+    int dirty;      /* outputs must be recomputed */
+    int categories; /* enabled log categories (CAT_*) */
+    int event_mode_used;
+    char *name;
+    fmi3InstanceEnvironment env;
+    fmi3LogMessageCallback log;
+    char msg[512];
+} Instance;
+
+typedef struct {
+    unsigned int magic;
+    unsigned int size;
+    char token[64];
+} StateHeader;
+
+/* ---------------------------------------------------------------------------------------------- */
+
+static const char *category_of(fmi3Status status, int *bit) {
+    switch (status) {
+    case fmi3Warning: *bit = CAT_WARNING; return "logStatusWarning";
+    case fmi3Discard: *bit = CAT_DISCARD; return "logStatusDiscard";
+    default: *bit = CAT_ERROR; return "logStatusError";
+    }
+}
+
+static void logmsg(Instance *in, fmi3Status status, const char *fmt, ...) {
+    char text[768], safe[1600];
+    va_list ap;
+    int bit;
+    const char *category;
+    if (!in || !in->log) return;
+    category = category_of(status, &bit);
+    if (!(in->categories & bit)) return; /* FMI 3.0: only enabled categories are logged */
+    va_start(ap, fmt);
+    vsnprintf(text, sizeof text, fmt, ap);
+    va_end(ap);
+    /* '#' escapes value references in FMI 3.0 messages: write a literal '#' as "##" */
+    size_t o = 0;
+    for (size_t i = 0; text[i] && o + 2 < sizeof safe; i++) {
+        if (text[i] == '#') safe[o++] = '#';
+        safe[o++] = text[i];
+    }
+    safe[o] = 0;
+    in->log(in->env, status, category, safe);
+}
+
+static fmi3Status fail(Instance *in, const char *text) {
+    logmsg(in, fmi3Error, "%s", text);
+    return fmi3Error;
+}
+
+static const char *phase_name(Phase p) {
+    switch (p) {
+    case PH_INSTANTIATED: return "Instantiated";
+    case PH_INITIALIZATION: return "Initialization Mode";
+    case PH_EVENT: return "Event Mode";
+    case PH_STEP: return "Step Mode";
+    default: return "Terminated";
+    }
+}
+
+static fmi3Status wrong_state(Instance *in, const char *function) {
+    logmsg(in, fmi3Error, "%s is not allowed in the state %s", function, phase_name(in->d.phase));
+    return fmi3Error;
+}
+
+static void refresh(Instance *in) {
+    if (in->dirty) {
+        model_outputs(&in->d.st);
+        in->dirty = 0;
+    }
+}
+
+static void set_starts(Instance *in) {
+    for (int vr = 0; vr < N_VARS; vr++) in->d.st.v[vr] = swreg_variables[vr].start;
+    model_initialize(&in->d.st);
+    in->dirty = 1;
+}
+
+static double current_time(const Instance *in) { return in->d.t0 + (double)in->d.st.samples * SWREG_TS; }
+
+#define INSTANCE(c)                                                                                              \
+    Instance *in = (Instance *)(c);                                                                              \
+    if (!in) return fmi3Error
+
+/* ---------------------------------------------------------------------------------------------- */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    INSTANCE(c);
+    static const char *const names[] = {"logStatusWarning", "logStatusDiscard", "logStatusError"};
+    if (nCategories == 0) {
+        in->categories = loggingOn ? CAT_ALL : 0;
+        return fmi3OK;
+    }
+    if (!categories) return fail(in, "fmi3SetDebugLogging: null categories");
+    int mask = 0;
+    for (size_t k = 0; k < nCategories; k++) {
+        int bit = 0;
+        for (int j = 0; j < 3; j++)
+            if (categories[k] && strcmp(categories[k], names[j]) == 0) bit = 1 << j;
+        if (!bit) {
+            logmsg(in, fmi3Error, "fmi3SetDebugLogging: unknown log category %s", categories[k] ? categories[k] : "(null)");
+            return fmi3Error;
+        }
+        mask |= bit;
+    }
+    in->categories = loggingOn ? (in->categories | mask) : (in->categories & ~mask);
+    return fmi3OK;
+}
+
+static void log_probe(const char *name, fmi3InstanceEnvironment env, fmi3LogMessageCallback log, fmi3Boolean on,
+                      const char *text) {
+    Instance probe;
+    memset(&probe, 0, sizeof probe);
+    probe.name = (char *)name;
+    probe.env = env;
+    probe.log = log;
+    probe.categories = on ? CAT_ALL : 0;
+    logmsg(&probe, fmi3Error, "%s", text);
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    const char *name = instanceName ? instanceName : "?";
+    (void)resourcePath;
+    (void)visible;
+    (void)earlyReturnAllowed; /* the FMU never returns early, whatever the importer allows */
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate; /* providesIntermediateUpdate = false: the callback is never called */
+    if (!instanceName || !instanceName[0]) {
+        log_probe(name, instanceEnvironment, logMessage, loggingOn,
+                  "fmi3InstantiateCoSimulation: the instance name is empty");
+        return NULL;
+    }
+    if (!instantiationToken || strcmp(instantiationToken, MODEL_GUID) != 0) {
+        char text[256];
+        snprintf(text, sizeof text, "fmi3InstantiateCoSimulation: instantiation token %s does not match this FMU (%s)",
+                 instantiationToken ? instantiationToken : "(null)", MODEL_GUID);
+        log_probe(name, instanceEnvironment, logMessage, loggingOn, text);
+        return NULL;
+    }
+    if (nRequiredIntermediateVariables > 0) {
+        log_probe(name, instanceEnvironment, logMessage, loggingOn,
+                  "fmi3InstantiateCoSimulation: no variable has intermediateUpdate = true");
+        return NULL;
+    }
+    Instance *in = (Instance *)calloc(1, sizeof(Instance));
+    if (!in) {
+        log_probe(name, instanceEnvironment, logMessage, loggingOn, "fmi3InstantiateCoSimulation: out of memory");
+        return NULL;
+    }
+    size_t len = strlen(instanceName) + 1;
+    in->name = (char *)malloc(len);
+    if (!in->name) {
+        free(in);
+        log_probe(name, instanceEnvironment, logMessage, loggingOn, "fmi3InstantiateCoSimulation: out of memory");
+        return NULL;
+    }
+    memcpy(in->name, instanceName, len);
+    in->env = instanceEnvironment;
+    in->log = logMessage;
+    in->categories = loggingOn ? CAT_ALL : 0;
+    in->event_mode_used = eventModeUsed ? 1 : 0;
+    in->d.phase = PH_INSTANTIATED;
+    set_starts(in);
+    return in;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instantiationToken;
+    (void)resourcePath;
+    (void)visible;
+    log_probe(instanceName ? instanceName : "?", instanceEnvironment, logMessage, loggingOn,
+              "fmi3InstantiateModelExchange: this FMU supports Co-Simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instantiationToken;
+    (void)resourcePath;
+    (void)visible;
+    (void)clockUpdate;
+    (void)lockPreemption;
+    (void)unlockPreemption;
+    log_probe(instanceName ? instanceName : "?", instanceEnvironment, logMessage, loggingOn,
+              "fmi3InstantiateScheduledExecution: this FMU supports Co-Simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance c) {
+    Instance *in = (Instance *)c;
+    if (!in) return;
+    free(in->name);
+    free(in);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    INSTANCE(c);
+    (void)toleranceDefined;
+    (void)tolerance;
+    if (in->d.phase != PH_INSTANTIATED) return wrong_state(in, "fmi3EnterInitializationMode");
+    if (!isfinite(startTime)) return fail(in, "fmi3EnterInitializationMode: the start time is not finite");
+    if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))
+        return fail(in, "fmi3EnterInitializationMode: the stop time is not a finite time after the start time");
+    in->d.t0 = startTime;
+    in->d.stop_defined = stopTimeDefined ? 1 : 0;
+    in->d.stop = stopTimeDefined ? stopTime : 0.0;
+    in->d.phase = PH_INITIALIZATION;
+    model_initialize(&in->d.st);
+    in->dirty = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
+    INSTANCE(c);
+    if (in->d.phase != PH_INITIALIZATION) return wrong_state(in, "fmi3ExitInitializationMode");
+    model_initialize(&in->d.st);
+    in->d.phase = in->event_mode_used ? PH_EVENT : PH_STEP; /* FMI 3.0: Event Mode when eventModeUsed */
+    in->dirty = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance c) {
+    INSTANCE(c);
+    if (!in->event_mode_used)
+        return fail(in, "fmi3EnterEventMode: the instance was created with eventModeUsed = false");
+    if (in->d.phase != PH_STEP) return wrong_state(in, "fmi3EnterEventMode");
+    in->d.phase = PH_EVENT;
+    return fmi3OK;
+}
+
+fmi3Status fmi3EnterStepMode(fmi3Instance c) {
+    INSTANCE(c);
+    if (in->d.phase != PH_EVENT) return wrong_state(in, "fmi3EnterStepMode");
+    in->d.phase = PH_STEP;
+    return fmi3OK;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime) {
+    INSTANCE(c);
+    if (in->d.phase != PH_EVENT) return wrong_state(in, "fmi3UpdateDiscreteStates");
+    /* the sample transition happens in fmi3DoStep; nothing is pending, no time event is announced */
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = fmi3False;
+    if (nextEventTime) *nextEventTime = 0.0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance c) {
+    INSTANCE(c);
+    if (in->d.phase != PH_STEP && in->d.phase != PH_EVENT) return wrong_state(in, "fmi3Terminate");
+    in->d.phase = PH_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance c) {
+    INSTANCE(c);
+    in->d.phase = PH_INSTANTIATED;
+    in->d.t0 = 0.0;
+    in->d.stop_defined = 0;
+    in->d.stop = 0.0;
+    set_starts(in);
+    return fmi3OK;
+}
+
+/* --- values ----------------------------------------------------------------------------------- */
+
+static fmi3Status check_vr(Instance *in, const char *fn, fmi3ValueReference vr, SwregType type) {
+    if (vr >= (fmi3ValueReference)N_VARS || swreg_variables[vr].type != type) {
+        logmsg(in, fmi3Error, "%s: no %s variable has the value reference %u", fn,
+               type == SWREG_REAL ? "Float64" : "Int32", (unsigned)vr);
+        return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+static fmi3Status check_counts(Instance *in, const char *fn, const fmi3ValueReference vr[], size_t nvr,
+                               const void *values, size_t nValues) {
+    if (nvr > 0 && (!vr || !values)) {
+        logmsg(in, fmi3Error, "%s: null argument", fn);
+        return fmi3Error;
+    }
+    if (nValues != nvr) {
+        logmsg(in, fmi3Error, "%s: %u values for %u value references (all variables are scalars)", fn,
+               (unsigned)nValues, (unsigned)nvr);
+        return fmi3Error;
+    }
+    return fmi3OK;
+}
+
+static fmi3Status get_values(Instance *in, const char *fn, const fmi3ValueReference vr[], size_t nvr,
+                             SwregType type, fmi3Float64 *reals, fmi3Int32 *ints, size_t nValues) {
+    if (check_counts(in, fn, vr, nvr, reals ? (const void *)reals : (const void *)ints, nValues) != fmi3OK)
+        return fmi3Error;
+    if (nvr == 0) return fmi3OK;
+    if (in->d.phase == PH_INSTANTIATED) return wrong_state(in, fn);
+    refresh(in);
+    for (size_t k = 0; k < nvr; k++) {
+        if (reals && vr[k] == (fmi3ValueReference)VR_TIME) {
+            reals[k] = current_time(in);
+            continue;
+        }
+        if (check_vr(in, fn, vr[k], type) != fmi3OK) return fmi3Error;
+        double value = in->d.st.v[vr[k]];
+        if (reals) reals[k] = value;
+        else ints[k] = (fmi3Int32)value;
+    }
+    return fmi3OK;
+}
+
+static fmi3Status set_values(Instance *in, const char *fn, const fmi3ValueReference vr[], size_t nvr,
+                             SwregType type, const fmi3Float64 *reals, const fmi3Int32 *ints, size_t nValues) {
+    if (check_counts(in, fn, vr, nvr, reals ? (const void *)reals : (const void *)ints, nValues) != fmi3OK)
+        return fmi3Error;
+    if (nvr == 0) return fmi3OK;
+    if (in->d.phase == PH_TERMINATED) return wrong_state(in, fn);
+    /* validate everything first: a refused call changes nothing */
+    for (size_t k = 0; k < nvr; k++) {
+        if (reals && vr[k] == (fmi3ValueReference)VR_TIME) {
+            logmsg(in, fmi3Error, "%s: time is the independent variable and cannot be set", fn);
+            return fmi3Error;
+        }
+        if (check_vr(in, fn, vr[k], type) != fmi3OK) return fmi3Error;
+        const SwregVariable *var = &swreg_variables[vr[k]];
+        double value = reals ? reals[k] : (double)ints[k];
+        if (var->causality == SWREG_OUTPUT || var->causality == SWREG_CALCULATED_PARAMETER) {
+            logmsg(in, fmi3Error, "%s: %s is %s and cannot be set", fn, var->name,
+                   var->causality == SWREG_OUTPUT ? "an output" : "a calculated parameter");
+            return fmi3Error;
+        }
+        if (var->causality == SWREG_PARAMETER) {
+            if (in->d.phase == PH_STEP || in->d.phase == PH_EVENT) {
+                logmsg(in, fmi3Error,
+                       "%s: %s is a fixed parameter; it can be set only before fmi3ExitInitializationMode", fn,
+                       var->name);
+                return fmi3Error;
+            }
+            if (model_check_parameter(&in->d.st, (int)vr[k], value, in->msg, sizeof in->msg)) {
+                logmsg(in, fmi3Error, "%s: %s", fn, in->msg);
+                return fmi3Error;
+            }
+        }
+    }
+    int parameters = 0;
+    for (size_t k = 0; k < nvr; k++) {
+        in->d.st.v[vr[k]] = reals ? reals[k] : (double)ints[k];
+        parameters |= swreg_variables[vr[k]].causality == SWREG_PARAMETER;
+    }
+    if (parameters) model_initialize(&in->d.st); /* parameters set before initialization define the start */
+    in->dirty = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
+                          size_t nValues) {
+    INSTANCE(c);
+    return get_values(in, "fmi3GetFloat64", vr, nvr, SWREG_REAL, values, NULL, nValues);
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
+                        size_t nValues) {
+    INSTANCE(c);
+    return get_values(in, "fmi3GetInt32", vr, nvr, SWREG_INTEGER, NULL, values, nValues);
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[],
+                          size_t nValues) {
+    INSTANCE(c);
+    return set_values(in, "fmi3SetFloat64", vr, nvr, SWREG_REAL, values, NULL, nValues);
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
+                        size_t nValues) {
+    INSTANCE(c);
+    return set_values(in, "fmi3SetInt32", vr, nvr, SWREG_INTEGER, NULL, values, nValues);
+}
+
+static fmi3Status no_such_type(Instance *in, const char *fn, size_t nvr, const char *type) {
+    if (nvr == 0) return fmi3OK;
+    logmsg(in, fmi3Error, "%s: this FMU has no %s variables", fn, type);
+    return fmi3Error;
+}
+
+/* the types this FMU has no variables of: any value reference is an error */
+#define NO_TYPE_GET(fn, ctype, tname)                                                                            \
+    fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, ctype values[], size_t nValues) {   \
+        INSTANCE(c);                                                                                             \
+        (void)vr;                                                                                                \
+        (void)values;                                                                                            \
+        (void)nValues;                                                                                           \
+        return no_such_type(in, #fn, nvr, tname);                                                                \
+    }
+#define NO_TYPE_SET(fn, ctype, tname)                                                                            \
+    fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const ctype values[],               \
+                  size_t nValues) {                                                                              \
+        INSTANCE(c);                                                                                             \
+        (void)vr;                                                                                                \
+        (void)values;                                                                                            \
+        (void)nValues;                                                                                           \
+        return no_such_type(in, #fn, nvr, tname);                                                                \
+    }
+
+NO_TYPE_GET(fmi3GetFloat32, fmi3Float32, "Float32")
+NO_TYPE_GET(fmi3GetInt8, fmi3Int8, "Int8")
+NO_TYPE_GET(fmi3GetUInt8, fmi3UInt8, "UInt8")
+NO_TYPE_GET(fmi3GetInt16, fmi3Int16, "Int16")
+NO_TYPE_GET(fmi3GetUInt16, fmi3UInt16, "UInt16")
+NO_TYPE_GET(fmi3GetUInt32, fmi3UInt32, "UInt32")
+NO_TYPE_GET(fmi3GetInt64, fmi3Int64, "Int64")
+NO_TYPE_GET(fmi3GetUInt64, fmi3UInt64, "UInt64")
+NO_TYPE_GET(fmi3GetBoolean, fmi3Boolean, "Boolean")
+NO_TYPE_GET(fmi3GetString, fmi3String, "String")
+NO_TYPE_SET(fmi3SetFloat32, fmi3Float32, "Float32")
+NO_TYPE_SET(fmi3SetInt8, fmi3Int8, "Int8")
+NO_TYPE_SET(fmi3SetUInt8, fmi3UInt8, "UInt8")
+NO_TYPE_SET(fmi3SetInt16, fmi3Int16, "Int16")
+NO_TYPE_SET(fmi3SetUInt16, fmi3UInt16, "UInt16")
+NO_TYPE_SET(fmi3SetUInt32, fmi3UInt32, "UInt32")
+NO_TYPE_SET(fmi3SetInt64, fmi3Int64, "Int64")
+NO_TYPE_SET(fmi3SetUInt64, fmi3UInt64, "UInt64")
+NO_TYPE_SET(fmi3SetBoolean, fmi3Boolean, "Boolean")
+NO_TYPE_SET(fmi3SetString, fmi3String, "String")
+
+fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
+                         fmi3Binary values[], size_t nValues) {
+    INSTANCE(c);
+    (void)vr;
+    (void)valueSizes;
+    (void)values;
+    (void)nValues;
+    return no_such_type(in, "fmi3GetBinary", nvr, "Binary");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues) {
+    INSTANCE(c);
+    (void)vr;
+    (void)valueSizes;
+    (void)values;
+    (void)nValues;
+    return no_such_type(in, "fmi3SetBinary", nvr, "Binary");
+}
+
+fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)values;
+    return no_such_type(in, "fmi3GetClock", nvr, "Clock");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock values[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)values;
+    return no_such_type(in, "fmi3SetClock", nvr, "Clock");
+}
+
+/* --- FMU state -------------------------------------------------------------------------------- */
+
+fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
+    INSTANCE(c);
+    if (!FMUState) return fail(in, "fmi3GetFMUState: null argument");
+    Snapshot *s = (Snapshot *)*FMUState;
+    if (!s) {
+        s = (Snapshot *)malloc(sizeof(Snapshot));
+        if (!s) return fail(in, "fmi3GetFMUState: out of memory");
+    }
+    *s = in->d;
+    *FMUState = s;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
+    INSTANCE(c);
+    if (!FMUState) return fail(in, "fmi3SetFMUState: null FMU state");
+    in->d = *(Snapshot *)FMUState;
+    in->dirty = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
+    INSTANCE(c);
+    if (!FMUState || !*FMUState) return fmi3OK;
+    free(*FMUState);
+    *FMUState = NULL;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, size_t *size) {
+    INSTANCE(c);
+    (void)FMUState;
+    if (!size) return fail(in, "fmi3SerializedFMUStateSize: null argument");
+    *size = sizeof(StateHeader) + sizeof(Snapshot);
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
+    INSTANCE(c);
+    if (!FMUState || !serializedState) return fail(in, "fmi3SerializeFMUState: null argument");
+    if (size < sizeof(StateHeader) + sizeof(Snapshot))
+        return fail(in, "fmi3SerializeFMUState: the buffer is smaller than fmi3SerializedFMUStateSize");
+    StateHeader h;
+    memset(&h, 0, sizeof h);
+    h.magic = SWREG_STATE_MAGIC;
+    h.size = (unsigned int)sizeof(Snapshot);
+    strncpy(h.token, MODEL_GUID, sizeof h.token - 1);
+    memcpy(serializedState, &h, sizeof h);
+    memcpy(serializedState + sizeof h, FMUState, sizeof(Snapshot));
+    return fmi3OK;
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
+                                   fmi3FMUState *FMUState) {
+    INSTANCE(c);
+    StateHeader h;
+    if (!serializedState || !FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
+    if (size != sizeof h + sizeof(Snapshot))
+        return fail(in, "fmi3DeserializeFMUState: the serialized state has the wrong size");
+    memcpy(&h, serializedState, sizeof h);
+    if (h.magic != SWREG_STATE_MAGIC || h.size != sizeof(Snapshot) ||
+        strncmp(h.token, MODEL_GUID, sizeof h.token) != 0)
+        return fail(in, "fmi3DeserializeFMUState: the serialized state is not a state of this FMU");
+    Snapshot tmp;
+    memcpy(&tmp, serializedState + sizeof h, sizeof(Snapshot));
+    if (tmp.phase < PH_INSTANTIATED || tmp.phase > PH_TERMINATED)
+        return fail(in, "fmi3DeserializeFMUState: the serialized state is corrupt");
+    /* a non-NULL *FMUState is a state returned before by this FMU: overwrite it, else allocate one */
+    Snapshot *s = *FMUState ? (Snapshot *)*FMUState : (Snapshot *)malloc(sizeof(Snapshot));
+    if (!s) return fail(in, "fmi3DeserializeFMUState: out of memory");
+    *s = tmp;
+    *FMUState = s;
+    return fmi3OK;
+}
+
+/* --- stepping --------------------------------------------------------------------------------- */
+
+fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
+                      fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    INSTANCE(c);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    (void)currentCommunicationPoint;
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = current_time(in);
+    if (in->d.phase != PH_STEP) {
+        logmsg(in, fmi3Error, "fmi3DoStep is not allowed in the state %s%s", phase_name(in->d.phase),
+               in->d.phase == PH_EVENT ? " (call fmi3EnterStepMode first)"
+               : in->d.phase == PH_TERMINATED ? " (after fmi3Terminate)"
+                                               : " (call fmi3ExitInitializationMode first)");
+        return fmi3Error;
+    }
+    double k = communicationStepSize / SWREG_TS;
+    long long steps = 0;
+    int ok = isfinite(k) && k >= 0.5 && k < (double)SWREG_MAX_STEPS;
+    if (ok) {
+        steps = (long long)(k + 0.5);
+        double dk = k - (double)steps;
+        ok = steps >= 1 && (dk < 0 ? -dk : dk) <= 1e-9 * (k > 1.0 ? k : 1.0);
+    }
+    if (!ok) {
+        logmsg(in, fmi3Discard, "step size %g s is not a positive multiple of the sampling time Ts = %g s; step refused",
+               communicationStepSize, SWREG_TS);
+        return fmi3Discard;
+    }
+    if (in->d.stop_defined) {
+        double end = in->d.t0 + (double)(in->d.st.samples + steps) * SWREG_TS;
+        double slack = 1e-9 * (fabs(in->d.stop) > 1.0 ? fabs(in->d.stop) : 1.0);
+        if (end > in->d.stop + slack) {
+            logmsg(in, fmi3Error, "fmi3DoStep: the step to t = %g s goes past the stop time %g s; step refused", end,
+                   in->d.stop);
+            return fmi3Error;
+        }
+    }
+    if (model_step(&in->d.st, steps, in->msg, sizeof in->msg)) {
+        logmsg(in, fmi3Discard, "%s", in->msg);
+        return fmi3Discard;
+    }
+    in->dirty = 1;
+    if (lastSuccessfulTime) *lastSuccessfulTime = current_time(in);
+    return fmi3OK;
+}
+
+/* --- not provided (capability flags say so) ---------------------------------------------------- */
+
+#define NOT_PROVIDED(in, what) fail(in, what " is not provided by this FMU")
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference valueReference,
+                                               size_t *nDependencies) {
+    INSTANCE(c);
+    (void)valueReference;
+    (void)nDependencies;
+    return NOT_PROVIDED(in, "fmi3GetNumberOfVariableDependencies (the dependencies are in modelDescription.xml)");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies) {
+    INSTANCE(c);
+    (void)dependent;
+    (void)elementIndicesOfDependent;
+    (void)independents;
+    (void)elementIndicesOfIndependents;
+    (void)dependencyKinds;
+    (void)nDependencies;
+    return NOT_PROVIDED(in, "fmi3GetVariableDependencies (the dependencies are in modelDescription.xml)");
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    INSTANCE(c);
+    (void)unknowns;
+    (void)nUnknowns;
+    (void)knowns;
+    (void)nKnowns;
+    (void)seed;
+    (void)nSeed;
+    (void)sensitivity;
+    (void)nSensitivity;
+    return NOT_PROVIDED(in, "fmi3GetDirectionalDerivative (providesDirectionalDerivatives = false)");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    INSTANCE(c);
+    (void)unknowns;
+    (void)nUnknowns;
+    (void)knowns;
+    (void)nKnowns;
+    (void)seed;
+    (void)nSeed;
+    (void)sensitivity;
+    (void)nSensitivity;
+    return NOT_PROVIDED(in, "fmi3GetAdjointDerivative (providesAdjointDerivatives = false)");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
+    INSTANCE(c);
+    return NOT_PROVIDED(in, "fmi3EnterConfigurationMode (the FMU has no structural parameters)");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
+    INSTANCE(c);
+    return NOT_PROVIDED(in, "fmi3ExitConfigurationMode (the FMU has no structural parameters)");
+}
+
+#define NO_CLOCKS(in, fn) fail(in, fn ": this FMU has no Clocks")
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)intervals;
+    (void)qualifiers;
+    return NO_CLOCKS(in, "fmi3GetIntervalDecimal");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)counters;
+    (void)resolutions;
+    (void)qualifiers;
+    return NO_CLOCKS(in, "fmi3GetIntervalFraction");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)shifts;
+    return NO_CLOCKS(in, "fmi3GetShiftDecimal");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
+                                fmi3UInt64 resolutions[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)counters;
+    (void)resolutions;
+    return NO_CLOCKS(in, "fmi3GetShiftFraction");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                                  const fmi3Float64 intervals[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)intervals;
+    return NO_CLOCKS(in, "fmi3SetIntervalDecimal");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)counters;
+    (void)resolutions;
+    return NO_CLOCKS(in, "fmi3SetIntervalFraction");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 shifts[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)shifts;
+    return NO_CLOCKS(in, "fmi3SetShiftDecimal");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)counters;
+    (void)resolutions;
+    return NO_CLOCKS(in, "fmi3SetShiftFraction");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
+    INSTANCE(c);
+    return NOT_PROVIDED(in, "fmi3EvaluateDiscreteStates (providesEvaluateDiscreteStates = false)");
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clockReference, fmi3Float64 activationTime) {
+    INSTANCE(c);
+    (void)clockReference;
+    (void)activationTime;
+    return NOT_PROVIDED(in, "fmi3ActivateModelPartition (Scheduled Execution)");
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                                    const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
+    INSTANCE(c);
+    (void)vr;
+    (void)nvr;
+    (void)orders;
+    (void)values;
+    (void)nValues;
+    return NOT_PROVIDED(in, "fmi3GetOutputDerivatives (maxOutputDerivativeOrder = 0)");
+}
+
+/* Model Exchange only: not allowed in Co-Simulation */
+#define ME_ONLY(in, fn) fail(in, fn " belongs to Model Exchange; this FMU is Co-Simulation only")
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
+    INSTANCE(c);
+    return ME_ONLY(in, "fmi3EnterContinuousTimeMode");
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    INSTANCE(c);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    (void)enterEventMode;
+    (void)terminateSimulation;
+    return ME_ONLY(in, "fmi3CompletedIntegratorStep");
+}
+
+fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
+    INSTANCE(c);
+    (void)time;
+    return ME_ONLY(in, "fmi3SetTime");
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    INSTANCE(c);
+    (void)continuousStates;
+    (void)nContinuousStates;
+    return ME_ONLY(in, "fmi3SetContinuousStates");
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 derivatives[], size_t nContinuousStates) {
+    INSTANCE(c);
+    (void)derivatives;
+    (void)nContinuousStates;
+    return ME_ONLY(in, "fmi3GetContinuousStateDerivatives");
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    INSTANCE(c);
+    (void)eventIndicators;
+    (void)nEventIndicators;
+    return ME_ONLY(in, "fmi3GetEventIndicators");
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    INSTANCE(c);
+    (void)continuousStates;
+    (void)nContinuousStates;
+    return ME_ONLY(in, "fmi3GetContinuousStates");
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[], size_t nContinuousStates) {
+    INSTANCE(c);
+    (void)nominals;
+    (void)nContinuousStates;
+    return ME_ONLY(in, "fmi3GetNominalsOfContinuousStates");
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
+    INSTANCE(c);
+    (void)nEventIndicators;
+    return ME_ONLY(in, "fmi3GetNumberOfEventIndicators");
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *nContinuousStates) {
+    INSTANCE(c);
+    (void)nContinuousStates;
+    return ME_ONLY(in, "fmi3GetNumberOfContinuousStates");
+}
