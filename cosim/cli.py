@@ -114,6 +114,12 @@ def _add_backend_option(p):
                         "but the host must provide Python and numpy)")
 
 
+def _add_fmi_version_option(p):
+    p.add_argument("--fmi-version", type=int, choices=[2, 3], default=2,
+                   help="FMI 2.0 Co-Simulation (default) or FMI 3.0 Co-Simulation with Event Mode (native backend "
+                        "only); the master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows")
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
                                      "synthesis, verification, FMU export and co-simulation.")
@@ -142,6 +148,7 @@ def build_parser():
     _add_sigma_options(p)
     _add_synthesis_options(p)
     _add_backend_option(p)
+    _add_fmi_version_option(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("export", help="build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design")
@@ -153,6 +160,7 @@ def build_parser():
     _add_state_options(p, regulator=True)
     _add_sigma_options(p)
     _add_backend_option(p)
+    _add_fmi_version_option(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("simulate", help="co-simulate a plant FMU and a regulator FMU with fmpy")
@@ -164,6 +172,10 @@ def build_parser():
     p.add_argument("--engine", choices=["fmpy", "libcosim"], default="fmpy",
                    help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' "
                         "extra; at a switching instant its u(k) uses the previous mode, see the README)")
+    p.add_argument("--coupling", choices=["exact", "jacobi"], default="exact",
+                   help="fmpy engine: 'exact' (default), the paper's loop (FMI 3.0: in Event Mode; FMI 2.0: relies on "
+                        "the FMUs answering reads after writes, which FMI 2.0 does not promise) or 'jacobi', the "
+                        "conforming order of libcosim (a feedthrough arrives one sample late)")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p)
     p.set_defaults(func=cmd_simulate)
@@ -237,7 +249,8 @@ def cmd_reproduce(args, out):
     spec = load_spec(args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
     result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
-                       xr0=args.xr0, sigma=sigma, force=args.force, backend=args.backend)
+                       xr0=args.xr0, sigma=sigma, force=args.force, backend=args.backend,
+                       fmi_version=args.fmi_version)
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -251,7 +264,7 @@ def cmd_export(args, out):
     spec = _spec_for(design, args.spec)
     sigma = parse_sigma_text(args.sigma, args.samples) if args.sigma else None
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
-                        overwrite=args.force, backend=args.backend)
+                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 
@@ -269,7 +282,8 @@ def cmd_simulate(args, out):
     if args.engine == "libcosim":
         results = _simulate_libcosim(args, sigma)
     else:
-        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
+        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0,
+                             coupling=args.coupling)
     if args.output:
         results.to_csv(args.output)
     if args.plot:
@@ -286,13 +300,15 @@ def main(argv=None, out=None):
     out = sys.stdout if out is None else out
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .master import ExactCouplingWarning
+
     debug = os.environ.get("SWREG_DEBUG") not in (None, "", "0")
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             code = args.func(args, out)
         for w in caught:
-            if issubclass(w.category, DecayRateWarning):
+            if issubclass(w.category, (DecayRateWarning, ExactCouplingWarning)):
                 print(f"swreg: warning: {w.message}", file=sys.stderr)
         return code
     except NotSolvableError as exc:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu.exceptions import SwregError
-from plant_fmu.fmi import DEFAULT_BACKEND, check_backend
+from plant_fmu.fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, check_backend, check_fmi_version
 from plant_fmu.fmi.native import find_compiler
 from plant_fmu.fmu import build_plant_fmu
 from plant_fmu.spec import default_spec
@@ -94,14 +94,16 @@ def _prepare_out_dir(out_dir, force):
 
 
 def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False,
-                backend=DEFAULT_BACKEND):
+                backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
     ``sigma`` (per sample) defaults to the spec's experiment signal, else the
     built-in example's.  ``backend`` is ``"native"`` (generated C, the default)
-    or ``"pythonfmu"``.  Returns a dict name -> path.
+    or ``"pythonfmu"``.  ``fmi_version`` is 2 (default) or 3 (FMI 3.0
+    Co-Simulation with Event Mode, native backend only).  Returns a dict name -> path.
     """
     check_backend(backend)
+    fmi_version = check_fmi_version(fmi_version, backend)
     if backend == "native":
         find_compiler()  # before anything is built
     out_dir = Path(out_dir)
@@ -118,18 +120,18 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
         if existing:
             raise SwregError("; ".join(f"{p} exists already" for p in existing) + "; not overwriting (use --force)")
     plant = build_plant_fmu(spec, targets["plant.fmu"], x0=x0, xg0=xg0, overwrite=overwrite, stop_time=stop,
-                            backend=backend)
+                            backend=backend, fmi_version=fmi_version)
     reg = build_regulator_fmu(design, targets["regulator.fmu"], xr0=xr0, overwrite=overwrite, stop_time=stop,
-                              backend=backend)
+                              backend=backend, fmi_version=fmi_version)
     switching = build_switching_fmu(sigma, spec.sampling_time, targets["switching.fmu"], spec.n_modes,
-                                    overwrite=overwrite, backend=backend)
+                                    overwrite=overwrite, backend=backend, fmi_version=fmi_version)
     ssp = write_ssp(targets["system.ssp"], plant, reg, switching, x0, xg0, xr0, stop, spec.sampling_time,
                     overwrite=overwrite)
     return {"plant.fmu": plant, "regulator.fmu": reg, "switching.fmu": switching, "system.ssp": ssp}
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
-              force=False, progress=True, backend=DEFAULT_BACKEND):
+              force=False, progress=True, backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
     """Run the paper's experiment end to end.
 
     Synthesize a regulator for ``spec`` (the built-in example by default),
@@ -151,6 +153,9 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         Switching signal (the spec's experiment by default).
     backend : {"native", "pythonfmu"}
         How the FMUs are built (see :func:`plant_fmu.fmi.export_fmu`).
+    fmi_version : {2, 3}
+        FMI 2.0 (default) or FMI 3.0 FMUs; FMI 3.0 FMUs are co-simulated in
+        Event Mode, a calling sequence the standard allows.
 
     Returns
     -------
@@ -158,6 +163,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     """
     spec = default_spec() if spec is None else spec
     check_backend(backend)
+    fmi_version = check_fmi_version(fmi_version, backend)
     if backend == "native":
         find_compiler()  # before any synthesis: the export would fail after it
     options = SynthesisOptions() if options is None else options
@@ -177,7 +183,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     with tempfile.TemporaryDirectory(prefix=".swreg-", dir=out_dir) as tmp:
         tmp = Path(tmp)
         design.save(tmp / "design.json")
-        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma, backend=backend)
+        built = export_fmus(design, spec, tmp, x0, xg0, xr0, sigma=sigma, backend=backend, fmi_version=fmi_version)
         results = cosimulate(built["plant.fmu"], built["regulator.fmu"], sigma, progress=progress)
         deviation = results.max_abs_difference(reference)
         results.to_csv(tmp / "results.csv")
@@ -186,6 +192,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         summary = {
             "spec": spec.name,
             "fmu_backend": backend,
+            "fmi_version": f"{fmi_version}.0",
             "solvable": report.solvable,
             "conditions": [c.to_dict() for c in report.conditions],
             "verification": verification.to_dict(),

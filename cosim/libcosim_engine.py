@@ -8,8 +8,9 @@ means: at a switching instant ``k`` the regulator's ``u(k)`` reaches the plant
 computed with the previous mode, ``u(k) = L_σ(k-1) x_r(k) + K_σ(k-1) e(k-1)``,
 and the plant's ``e(k)`` with ``C_σ(k-1)``, ``Eg_σ(k-1)``; the new ``σ(k)``
 arrives in the same transfer and governs the step from ``t_k``.  Between
-switches both engines agree exactly.  :func:`libcosim_transfer_model` is a
-plain numpy model of that transfer, used to check libcosim.
+switches both engines agree exactly.  :func:`libcosim_transfer_model` (an
+alias of :func:`cosim.transfer.jacobi_transfer_model`) is a plain numpy model
+of that transfer, used to check libcosim.
 
 libcosimpy is an optional dependency (``pip install "swreg[interop]"``).
 """
@@ -18,9 +19,9 @@ import numpy as np
 
 from plant_fmu.exceptions import SimulationError
 from plant_fmu.fmi.interface import groups_of
-from plant_fmu.spec import parse_sigma
 
 from .results import Results
+from .transfer import jacobi_transfer_model as libcosim_transfer_model
 
 __all__ = ["libcosim_transfer_model", "run_ssp_libcosim", "run_fmus_libcosim", "libcosim_available"]
 
@@ -40,44 +41,6 @@ def _require():
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 
     log_output_level(CosimLogLevel.WARNING)  # libcosim's default prints every FMI call
-
-
-def libcosim_transfer_model(spec, design, sigma, x0=None, xg0=None, xr0=None, zero_start=False):
-    """Numpy model of the closed loop as libcosim's transfer computes it (see the module docstring).
-
-    Parameters
-    ----------
-    zero_start : bool
-        Model an engine whose connections start at zero (fmpy's SSP engine):
-        on the first step the plant gets ``u = 0`` and the regulator ``e = 0``
-        (both in mode ``sigma(0)``, through ``sigma_when_unset``); afterwards
-        it transfers like libcosim.
-
-    Returns
-    -------
-    Results
-        Rows ``t_k = k T_s``, ``k = 0 .. K-1``, with the values libcosim's observer records.
-    """
-    sigma = parse_sigma(list(np.asarray(sigma).tolist()), spec.n_modes)
-    x, xg, xr = spec.initial_state(x0, xg0, xr0, nr=design.nr)
-    K = sigma.shape[0]
-    p, m = spec.p, spec.m
-    e_out, y_out, r_out, u_out = np.empty((K, p)), np.empty((K, p)), np.empty((K, p)), np.empty((K, m))
-    s_prev = int(sigma[0]) - 1  # the initialization transfers sigma(0) before the first read
-    mo = spec.modes[s_prev]
-    e_in = mo.Eg @ xg - mo.C @ x
-    for k in range(K):
-        mo_prev = spec.modes[s_prev]
-        y, r = mo_prev.C @ x, mo_prev.Eg @ xg
-        e = r - y
-        u = design.L[s_prev] @ xr + design.K[s_prev] @ (e if k == 0 else e_in)
-        e_out[k], y_out[k], r_out[k], u_out[k] = e, y, r, u
-        i = int(sigma[k]) - 1
-        mo = spec.modes[i]
-        u_in, e_reg = (np.zeros(m), np.zeros(p)) if zero_start and k == 0 else (u, e)
-        x, xg, xr = mo.A @ x + mo.B @ u_in + mo.D @ xg, mo.Ag @ xg, design.N[i] @ xr + design.M[i] @ e_reg
-        s_prev, e_in = i, e
-    return Results(time=spec.sampling_time * np.arange(K), sigma=sigma.copy(), e=e_out, y=y_out, r=r_out, u=u_out)
 
 
 def _collect(ex, samples, p, m):

@@ -57,7 +57,7 @@ def _connectors(fmu):
     from fmpy import read_model_description
 
     md = read_model_description(str(fmu))
-    return [(v.name, v.causality, "Integer" if v.type == "Integer" else "Real") for v in md.modelVariables
+    return [(v.name, v.causality, "Integer" if v.type in ("Integer", "Int32") else "Real") for v in md.modelVariables
             if v.causality in ("input", "output", "parameter")]
 
 
