@@ -227,6 +227,80 @@ class Loop3:
         f = X.f
         if X.update(X.c, f[0], f[1], f[2], f[3], f[4], X.next_addr) > 1:
             self._fail(f"{who} fmi3UpdateDiscreteStates")
+        return self._check_update(X, who, t, h)
+
+    def run_event_mode(self, sigma, t0, h, out, u_out, bar):
+        """The exact loop in Event Mode (both FMUs instantiated with eventModeUsed, and initialized).
+
+        Every FMI call goes through a local name (no attribute lookups in the loop); the rarely
+        taken branches (another event iteration, a time event, a request from doStep) leave it.
+        """
+        P, R = _Raw(self.plant), _Raw(self.reg)
+        pc, rc = P.c, R.c
+        p_enter_event, r_enter_event, p_enter_step, r_enter_step = P.enter_event, R.enter_event, P.enter_step, \
+            R.enter_step
+        p_set_int, r_set_int, p_get, r_get, p_set, r_set = P.set_int, R.set_int, P.get, R.get, P.set, R.set
+        p_update, r_update, p_step, r_step = P.update, R.update, P.step, R.step
+        pf, rf = P.flags, R.flags
+        pa, ra = P.f, R.f
+        p_next, r_next, p_last, r_last = P.next_addr, R.next_addr, P.last_addr, R.last_addr
+        sig = addressof(self.sigma)
+        sig_buf = self.sigma
+        p_sigma, r_sigma = addressof(self.p_sigma), addressof(self.r_sigma)
+        p_out, p_u, r_u, r_e = (addressof(a) for a in (self.p_out, self.p_u, self.r_u, self.r_e))
+        p, m, n3 = self.p, self.m, 3 * self.p
+        out_row, u_row = out.ctypes.data, u_out.ctypes.data
+        out_stride, u_stride = out.strides[0], u_out.strides[0]
+        fail = self._fail
+        for k in range(sigma.shape[0]):
+            self.k = k
+            t = t0 + k * h
+            o, u = out_row + k * out_stride, u_row + k * u_stride
+            if k > 0:  # after fmi3ExitInitializationMode the FMUs are in Event Mode already
+                if p_enter_event(pc) > 1 or r_enter_event(rc) > 1:
+                    fail("fmi3EnterEventMode")
+            sig_buf[0] = int(sigma[k])
+            if p_set_int(pc, p_sigma, 1, sig, 1) > 1 or r_set_int(rc, r_sigma, 1, sig, 1) > 1:
+                fail("fmi3SetInt32(sigma)")
+            if p_get(pc, p_out, n3, o, n3) > 1:
+                fail("plant fmi3GetFloat64(e, y, r)")
+            if r_set(rc, r_e, p, o, p) > 1:
+                fail("regulator fmi3SetFloat64(e)")
+            if r_get(rc, r_u, m, u, m) > 1:
+                fail("regulator fmi3GetFloat64(u)")
+            if p_set(pc, p_u, m, u, m) > 1:
+                fail("plant fmi3SetFloat64(u)")
+            if p_update(pc, pa[0], pa[1], pa[2], pa[3], pa[4], p_next) > 1:
+                fail("plant fmi3UpdateDiscreteStates")
+            if r_update(rc, ra[0], ra[1], ra[2], ra[3], ra[4], r_next) > 1:
+                fail("regulator fmi3UpdateDiscreteStates")
+            if pf[0] or pf[1] or pf[4] or rf[0] or rf[1] or rf[4]:
+                self._event_iteration(P, R, t, h, o, u)
+            if p_enter_step(pc) > 1 or r_enter_step(rc) > 1:
+                fail("fmi3EnterStepMode")
+            if p_step(pc, t, h, True, pa[0], pa[1], pa[2], p_last) > 1:
+                fail("plant fmi3DoStep")
+            if pf[0] or pf[1] or pf[2]:
+                self._step_request("plant", t)
+            if r_step(rc, t, h, True, ra[0], ra[1], ra[2], r_last) > 1:
+                fail("regulator fmi3DoStep")
+            if rf[0] or rf[1] or rf[2]:
+                self._step_request("regulator", t)
+            bar.update(k)
+
+    def _event_iteration(self, P, R, t, h, o, u):
+        """The flags of the first fmi3UpdateDiscreteStates asked for more: check them, iterate while needed."""
+        again = self._check_update(P, "plant", t, h)
+        again = self._check_update(R, "regulator", t, h) or again
+        for _ in range(MAX_EVENT_ITERATIONS):
+            if not again:
+                return
+            self._exchange(P, R, o, u)  # a new super-dense instant: exchange again
+            again = self._update(P, "plant", t, h)
+            again = self._update(R, "regulator", t, h) or again
+        raise SimulationError(f"the event iteration at t = {t:g} s did not end after {MAX_EVENT_ITERATIONS} rounds")
+
+    def _check_update(self, X, who, t, h):
         if X.flags[1]:
             raise SimulationError(f"the {who} FMU asked to terminate the simulation at t = {t:g} s")
         if X.flags[4] and X.next_time.value < t + h - 1e-9 * max(1.0, abs(t + h)):
@@ -234,75 +308,50 @@ class Loop3:
                                   f"the sample from {t:g} s; the master steps whole samples only")
         return bool(X.flags[0])
 
-    def _step(self, X, who, t, h):
-        f = X.f
-        if X.step(X.c, t, h, True, f[0], f[1], f[2], X.last_addr) > 1:
-            self._fail(f"{who} fmi3DoStep")
-        if X.flags[0] or X.flags[1] or X.flags[2]:
-            raise SimulationError(f"the {who} FMU asked for event handling, termination or returned early in the "
-                                  f"step from t = {t:g} s; the master steps whole samples only")
-
-    def run_event_mode(self, sigma, t0, h, out, u_out, bar):
-        """The exact loop in Event Mode (both FMUs instantiated with eventModeUsed, and initialized)."""
-        P, R = _Raw(self.plant), _Raw(self.reg)
-        sig = addressof(self.sigma)
-        sig_buf = self.sigma
-        p_sigma, r_sigma = addressof(self.p_sigma), addressof(self.r_sigma)
-        out_row, u_row = out.ctypes.data, u_out.ctypes.data
-        out_stride, u_stride = out.strides[0], u_out.strides[0]
-        for k in range(sigma.shape[0]):
-            self.k = k
-            t = t0 + k * h
-            o, u = out_row + k * out_stride, u_row + k * u_stride
-            if k > 0:  # after fmi3ExitInitializationMode the FMUs are in Event Mode already
-                if P.enter_event(P.c) > 1 or R.enter_event(R.c) > 1:
-                    self._fail("fmi3EnterEventMode")
-            sig_buf[0] = int(sigma[k])
-            if P.set_int(P.c, p_sigma, 1, sig, 1) > 1 or R.set_int(R.c, r_sigma, 1, sig, 1) > 1:
-                self._fail("fmi3SetInt32(sigma)")
-            self._exchange(P, R, o, u)
-            for _ in range(MAX_EVENT_ITERATIONS):
-                again = self._update(P, "plant", t, h)
-                again = self._update(R, "regulator", t, h) or again
-                if not again:
-                    break
-                self._exchange(P, R, o, u)  # a new super-dense instant: exchange again
-            else:
-                raise SimulationError(f"the event iteration at t = {t:g} s did not end after "
-                                      f"{MAX_EVENT_ITERATIONS} rounds")
-            if P.enter_step(P.c) > 1 or R.enter_step(R.c) > 1:
-                self._fail("fmi3EnterStepMode")
-            self._step(P, "plant", t, h)
-            self._step(R, "regulator", t, h)
-            bar.update(k)
+    @staticmethod
+    def _step_request(who, t):
+        raise SimulationError(f"the {who} FMU asked for event handling or termination, or returned early, in the "
+                              f"step from t = {t:g} s; the master steps whole samples only")
 
     def run_jacobi(self, sigma, t0, h, out, u_out, bar):
         """The Step-Mode-only loop (eventModeUsed = false): read all outputs, set all inputs, step both."""
         P, R = _Raw(self.plant), _Raw(self.reg)
-        p, m = self.p, self.m
+        pc, rc = P.c, R.c
+        p_set_int, r_set_int, p_get, r_get, p_set, r_set = P.set_int, R.set_int, P.get, R.get, P.set, R.set
+        p_step, r_step = P.step, R.step
+        pf, rf, pa, ra = P.flags, R.flags, P.f, R.f
+        p_last, r_last = P.last_addr, R.last_addr
+        p, m, n3 = self.p, self.m, 3 * self.p
         sig = addressof(self.sigma)
         sig_buf = self.sigma
         p_sigma, r_sigma = addressof(self.p_sigma), addressof(self.r_sigma)
         p_out, p_u, r_u, r_e = (addressof(a) for a in (self.p_out, self.p_u, self.r_u, self.r_e))
         out_row, u_row = out.ctypes.data, u_out.ctypes.data
         out_stride, u_stride = out.strides[0], u_out.strides[0]
+        fail = self._fail
         for k in range(sigma.shape[0]):
             self.k = k
             t = t0 + k * h
             o, u = out_row + k * out_stride, u_row + k * u_stride
-            if P.get(P.c, p_out, 3 * p, o, 3 * p) > 1:
-                self._fail("plant fmi3GetFloat64(e, y, r)")
-            if R.get(R.c, r_u, m, u, m) > 1:
-                self._fail("regulator fmi3GetFloat64(u)")
+            if p_get(pc, p_out, n3, o, n3) > 1:
+                fail("plant fmi3GetFloat64(e, y, r)")
+            if r_get(rc, r_u, m, u, m) > 1:
+                fail("regulator fmi3GetFloat64(u)")
             sig_buf[0] = int(sigma[k])
-            if P.set_int(P.c, p_sigma, 1, sig, 1) > 1 or R.set_int(R.c, r_sigma, 1, sig, 1) > 1:
-                self._fail("fmi3SetInt32(sigma)")
-            if R.set(R.c, r_e, p, o, p) > 1:
-                self._fail("regulator fmi3SetFloat64(e)")
-            if P.set(P.c, p_u, m, u, m) > 1:
-                self._fail("plant fmi3SetFloat64(u)")
-            self._step(P, "plant", t, h)
-            self._step(R, "regulator", t, h)
+            if p_set_int(pc, p_sigma, 1, sig, 1) > 1 or r_set_int(rc, r_sigma, 1, sig, 1) > 1:
+                fail("fmi3SetInt32(sigma)")
+            if r_set(rc, r_e, p, o, p) > 1:
+                fail("regulator fmi3SetFloat64(e)")
+            if p_set(pc, p_u, m, u, m) > 1:
+                fail("plant fmi3SetFloat64(u)")
+            if p_step(pc, t, h, True, pa[0], pa[1], pa[2], p_last) > 1:
+                fail("plant fmi3DoStep")
+            if pf[0] or pf[1] or pf[2]:
+                self._step_request("plant", t)
+            if r_step(rc, t, h, True, ra[0], ra[1], ra[2], r_last) > 1:
+                fail("regulator fmi3DoStep")
+            if rf[0] or rf[1] or rf[2]:
+                self._step_request("regulator", t)
             bar.update(k)
 
 

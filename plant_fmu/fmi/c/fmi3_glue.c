@@ -372,8 +372,7 @@ static fmi3Status get_values(Instance *in, const char *fn, const fmi3ValueRefere
     if (check_counts(in, fn, vr, nvr, reals ? (const void *)reals : (const void *)ints, nValues) != fmi3OK)
         return fmi3Error;
     if (nvr == 0) return fmi3OK;
-    if (in->d.phase == PH_INSTANTIATED) return wrong_state(in, fn);
-    refresh(in);
+    refresh(in); /* also in Instantiated, where FMI 3.0 lets the importer read the start values */
     for (size_t k = 0; k < nvr; k++) {
         if (reals && vr[k] == (fmi3ValueReference)VR_TIME) {
             reals[k] = current_time(in);
