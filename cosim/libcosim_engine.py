@@ -43,6 +43,34 @@ def _require():
     log_output_level(CosimLogLevel.WARNING)  # libcosim's default prints every FMI call
 
 
+def _fmi_versions_in(path):
+    """``{name: fmiVersion}`` of an FMU file, or of every FMU inside an SSP file."""
+    import io
+    import zipfile
+
+    from fmpy import read_model_description
+
+    path = str(path)
+    if path.endswith(".ssp"):
+        out = {}
+        with zipfile.ZipFile(path) as z:
+            for name in z.namelist():
+                if name.endswith(".fmu"):
+                    out[name] = read_model_description(io.BytesIO(z.read(name))).fmiVersion
+        return out
+    return {path: read_model_description(path).fmiVersion}
+
+
+def _refuse_fmi3(*paths):
+    """libcosim (libcosimpy 0.0.6) loads FMI 1.0 and 2.0 FMUs only; on an FMI 3.0 FMU its slave creation
+    fails and libcosimpy then crashes the process, so refuse them before libcosim sees them."""
+    for path in paths:
+        for name, version in _fmi_versions_in(path).items():
+            if version not in ("1.0", "2.0"):
+                raise SimulationError(f"libcosim runs FMI 1.0 and 2.0 FMUs only; {name} is an FMI {version} FMU "
+                                      "(export with --fmi-version 2 for libcosim)")
+
+
 def _collect(ex, samples, p, m):
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimObserver import CosimObserver
@@ -88,6 +116,7 @@ def run_ssp_libcosim(ssp_path, samples, p, m, step=None):
         Step size in seconds; the SSP's default experiment annotation otherwise.
     """
     _require()
+    _refuse_fmi3(ssp_path)
     from libcosimpy.CosimExecution import CosimExecution
 
     step_ns = None if step is None else int(round(step * 1e9))
@@ -111,6 +140,7 @@ def _connect_integer(ex, out_slave, out_ref, in_slave, in_ref):
 def run_fmus_libcosim(plant_fmu, regulator_fmu, switching_fmu, samples, step, p, m, x0=None, xg0=None, xr0=None):
     """Wire the three FMUs one by one in libcosim (no SSP) and run ``samples`` samples."""
     _require()
+    _refuse_fmi3(plant_fmu, regulator_fmu, switching_fmu)
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimSlave import CosimLocalSlave
 

@@ -555,3 +555,25 @@ def test_cli_reproduce_fmi3_and_simulate_couplings(tmp_path, example_spec, examp
     assert read_csv(tmp_path / "j.csv").max_abs_difference(model) < TOL
     r = _swreg("export", out / "design.json", "--out", tmp_path / "x", "--fmi-version", "3", "--backend", "pythonfmu")
     assert r.returncode == 2 and "native backend only" in r.stderr
+
+
+# --- other tools ------------------------------------------------------------------------------------
+
+def test_fmutool_reports_fmi3_compliance(fmus3):
+    tool = shutil.which("fmutool") or str(Path(sys.executable).parent / "fmutool")
+    if not Path(tool).exists() and shutil.which(tool) is None:
+        pytest.skip("needs fmutool (fmu-manipulation-toolbox)")
+    for path in fmus3:
+        r = subprocess.run([tool, "-input", str(path), "-check"], capture_output=True, text=True, timeout=300)
+        out = r.stdout + r.stderr
+        assert r.returncode == 0, out
+        assert "seems to be compliant with FMI-3.0" in out and "No semantic error" in out, out
+
+
+def test_libcosim_refuses_fmi3_fmus_instead_of_crashing(fmus3):
+    """libcosimpy 0.0.6 cannot load FMI 3.0 FMUs ("Unsupported FMI version") and then dereferences the
+    missing slave; swreg's engine refuses them with a one-line error first."""
+    from cosim.libcosim_engine import run_fmus_libcosim
+
+    with pytest.raises(SimulationError, match="libcosim runs FMI 1.0 and 2.0 FMUs only"):
+        run_fmus_libcosim(*fmus3, 10, 0.1, 2, 3)
