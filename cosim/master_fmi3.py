@@ -10,15 +10,15 @@ Two couplings, both through calling sequences that FMI 3.0 allows:
     plant, calls ``fmi3UpdateDiscreteStates`` (repeating the exchange while an
     FMU asks for another event iteration), ``fmi3EnterStepMode`` and steps
     both from ``t_k`` by ``h``.  In Event Mode, inputs may be set and outputs
-    read in any order (FMI 3.0, 2.3 "State: Event Mode": ``fmi3Get{VariableType}``
+    read in any order (FMI 3.0.2, 2.3 "State Machine and Semantics", "State: Event Mode": ``fmi3Get{VariableType}``
     there "might trigger computations"), so the feedthrough
     ``sigma(k), e(k) -> u(k)`` of the paper's loop is resolved at the sample.
 
 ``"jacobi"`` (Step Mode only)
     ``eventModeUsed = fmi3False``: the importer that does not use Event Mode.
     Each sample reads all outputs after the previous step, sets all inputs and
-    steps both FMUs (no get after a set without a step in between, as 4.2.1
-    "State: Step Mode" requires).  The initial values are exchanged in
+    steps both FMUs (no get after a set without a step in between, as 4.2 "State
+    Machine for Co-Simulation", "State: Step Mode" requires).  The initial values are exchanged in
     Initialization Mode, where get and set may be interleaved.  Its transfer is
     :func:`cosim.transfer.jacobi_transfer_model`.
 
