@@ -52,7 +52,8 @@ def main():
             env["PATH"] = os.environ.get("PATH", "")
             out = subprocess.run([str(exe), str(cfg)], capture_output=True, text=True, env=env, check=True).stdout
             e = np.array([[float(v) for v in line.split()[1:]] for line in out.strip().splitlines()])
-            rows.append(("C host (dlopen, FMI 2.0 C API, exact order)", np.abs(e - master.e).max(), float("nan"), np.abs(e[-1]).max()))
+            rows.append(("C host (dlopen, FMI 2.0 C API, exact order)", np.abs(e - master.e).max(), float("nan"),
+                         np.abs(e[-1]).max()))
         try:
             from cosim.libcosim_engine import run_fmus_libcosim, run_ssp_libcosim
 
@@ -73,7 +74,8 @@ def main():
                          parameter_set=fmpy_parameter_set(int(sigma[0])))
         e = np.column_stack([r[f"plant.e[{j + 1}]"] for j in range(spec.p)])[:K - 1]  # row k holds t_{k+1}
         u = np.column_stack([r[f"plant.u[{j + 1}]"] for j in range(spec.m)])[:K - 1]
-        rows.append(("fmpy simulate_ssp, system.ssp (FMI 2.0)", np.abs(e - master.e[1:]).max(), np.abs(u - master.u[1:]).max(),
+        rows.append(("fmpy simulate_ssp, system.ssp (FMI 2.0)", np.abs(e - master.e[1:]).max(),
+                     np.abs(u - master.u[1:]).max(),
                      np.abs(e[-1]).max()))
         # fmpy's simulate_fmu runs one FMU: the FMI 3.0 regulator, driven by the paper's e(k) and sigma(k).
         # The regulator alone is unstable (spectral radius of N_i about 1.4), so the rounding of fmpy's input

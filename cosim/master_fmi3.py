@@ -27,7 +27,7 @@ The sample loop calls the FMU library's functions through ctypes prototypes
 """
 
 import shutil
-from ctypes import CFUNCTYPE, POINTER, addressof, byref, c_bool, c_double, c_int, c_size_t, c_void_p, cast
+from ctypes import CFUNCTYPE, addressof, c_bool, c_double, c_int, c_size_t, c_void_p, cast
 from dataclasses import dataclass, field
 from pathlib import Path
 

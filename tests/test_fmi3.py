@@ -436,7 +436,7 @@ def test_many_instances_of_two_designs_interleaved_in_event_mode(tmp_path, examp
             r = _open(reg, f"r{idx}")
             runs.append((spec, design, p, r, x0, rng.integers(1, spec.n_modes + 1, size=K), []))
         for k in range(K):
-            for spec, _, p, r, _, sigma, got in runs:
+            for _, _, p, r, _, sigma, got in runs:
                 if k:
                     p.fmu.enterEventMode()
                     r.fmu.enterEventMode()
