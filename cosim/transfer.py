@@ -99,7 +99,10 @@ def step_mode_open_loop(sigma, inputs, state0, output, step, event_mode=False):
         True: the importer enters Event Mode where ``sigma`` changes and sets
         every input there; the row recorded last at ``t_k`` holds the outputs
         of the state at ``t_k`` with the inputs of ``t_k``, the paper's
-        semantics (returned here: one row per sample).
+        semantics (returned here: one row per sample).  fmpy enters Event Mode
+        only where a discrete input changes, so this holds for outputs without
+        direct feedthrough from the continuous inputs (swreg's plant; the
+        regulator when every ``K_i = 0``, as in the worked example).
 
     Returns
     -------

@@ -577,3 +577,34 @@ def test_libcosim_refuses_fmi3_fmus_instead_of_crashing(fmus3):
 
     with pytest.raises(SimulationError, match="libcosim runs FMI 1.0 and 2.0 FMUs only"):
         run_fmus_libcosim(*fmus3, 10, 0.1, 2, 3)
+
+
+def test_multi_sample_step_holds_inputs(fmus3, example_spec):
+    """One fmi3DoStep of 3 Ts = three samples with u and sigma held (inputs set in Step Mode)."""
+    inst = _open(fmus3[0], event_mode=False)
+    try:
+        f = inst.fmu
+        u = [0.3, -0.2, 0.1]
+        f.setFloat64(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
+        f.setInt32(inst.refs(["sigma"]), [2])
+        assert f.doStep(0.0, 0.3)[3] == pytest.approx(0.3)
+        mo = example_spec.mode(2)
+        x, xg = example_spec.initial_state()[:2]
+        for _ in range(3):
+            x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
+        np.testing.assert_allclose(f.getFloat64(inst.refs(["e[1]", "e[2]"])), mo.Eg @ xg - mo.C @ x, rtol=0,
+                                   atol=1e-13)
+    finally:
+        inst.close()
+
+
+def test_event_mode_state_cannot_go_to_a_step_mode_only_instance(fmus3):
+    a, b = _open(fmus3[1], "a"), _open(fmus3[1], "b", event_mode=False)
+    try:
+        state = a.fmu.getFMUState()  # taken in Event Mode
+        assert _status(b.fmu.setFMUState, state) == 3
+        assert _logged(b, "ERROR", "eventModeUsed = false")
+        a.fmu.freeFMUState(state)
+    finally:
+        a.close()
+        b.close()

@@ -551,6 +551,8 @@ fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
     INSTANCE(c);
     if (!FMUState) return fail(in, "fmi3SetFMUState: null FMU state");
+    if (((const Snapshot *)FMUState)->phase == PH_EVENT && !in->event_mode_used)
+        return fail(in, "fmi3SetFMUState: the state was taken in Event Mode; this instance has eventModeUsed = false");
     in->d = *(Snapshot *)FMUState;
     in->dirty = 1;
     return fmi3OK;
