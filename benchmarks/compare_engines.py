@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim import simulate_closed_loop
-from cosim.c_host import HOST_SOURCE, write_host_config
+from cosim.c_host import HOST3_SOURCE, HOST_SOURCE, write_host_config
 from cosim.doctor import host_environment
 from cosim.experiment import export_fmus
 from cosim.master import cosimulate
@@ -53,6 +53,13 @@ def main():
             out = subprocess.run([str(exe), str(cfg)], capture_output=True, text=True, env=env, check=True).stdout
             e = np.array([[float(v) for v in line.split()[1:]] for line in out.strip().splitlines()])
             rows.append(("C host (dlopen, FMI 2.0 C API, exact order)", np.abs(e - master.e).max(), float("nan"),
+                         np.abs(e[-1]).max()))
+            exe3 = tmp / "host3"
+            subprocess.run(["gcc", "-O2", "-o", str(exe3), str(HOST3_SOURCE), "-ldl"], check=True)
+            cfg3 = write_host_config(f3["plant.fmu"], f3["regulator.fmu"], sigma, tmp / "h3")
+            out = subprocess.run([str(exe3), str(cfg3)], capture_output=True, text=True, env=env, check=True).stdout
+            e = np.array([[float(v) for v in line.split()[1:]] for line in out.strip().splitlines()])
+            rows.append(("C host (dlopen, FMI 3.0 C API, Event Mode)", np.abs(e - master.e).max(), float("nan"),
                          np.abs(e[-1]).max()))
         try:
             from cosim.libcosim_engine import run_fmus_libcosim, run_ssp_libcosim

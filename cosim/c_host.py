@@ -1,4 +1,10 @@
-"""Support for the C host ``swreg_fmi_host.c`` (shipped in ``cosim/host/``): extract the FMUs, write its config."""
+"""Support for the C hosts (shipped in ``cosim/host/``): extract the FMUs, write their config.
+
+``swreg_fmi_host.c`` runs FMI 2.0 FMUs in the exact order (outside the FMI 2.0
+calling sequence, relying on swreg's FMUs); ``swreg_fmi3_host.c`` runs FMI 3.0
+FMUs in Event Mode (the paper's loop as FMI 3.0 allows).  Both read the same
+config.
+"""
 
 import zipfile
 from pathlib import Path
@@ -9,9 +15,10 @@ from plant_fmu.exceptions import FMUError
 
 from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, groups_of
 
-__all__ = ["write_host_config", "HOST_SOURCE"]
+__all__ = ["write_host_config", "HOST_SOURCE", "HOST3_SOURCE"]
 
 HOST_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi_host.c"
+HOST3_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi3_host.c"
 
 
 def write_host_config(plant_fmu, regulator_fmu, sigma, workdir):

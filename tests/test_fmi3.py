@@ -608,3 +608,23 @@ def test_event_mode_state_cannot_go_to_a_step_mode_only_instance(fmus3):
     finally:
         a.close()
         b.close()
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+def test_c_host_in_event_mode_equals_numpy(tmp_path, fmus3, example_spec, example_design):
+    """cosim/host/swreg_fmi3_host.c: dlopen, the FMI 3.0 C API, Event Mode at every sample; no Python."""
+    from cosim.c_host import HOST3_SOURCE, write_host_config
+
+    exe = tmp_path / "swreg_fmi3_host"
+    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST3_SOURCE), "-ldl"],
+                   check=True, capture_output=True, text=True, timeout=300)
+    rng = np.random.default_rng(9)
+    sigma = rng.integers(1, 3, size=80)
+    cfg = write_host_config(fmus3[0], fmus3[1], sigma, tmp_path)
+    r = subprocess.run([str(exe), str(cfg)], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
+                       timeout=300, check=False)
+    assert r.returncode == 0, r.stderr
+    rows = np.array([[float(v) for v in line.split()] for line in r.stdout.strip().splitlines()])
+    assert rows.shape == (80, 3) and list(rows[:, 0]) == list(range(80))
+    ref = simulate_closed_loop(example_spec, example_design, sigma)
+    np.testing.assert_allclose(rows[:, 1:], ref.e, rtol=0, atol=TOL)

@@ -1,0 +1,210 @@
+/*
+ * swreg_fmi3_host: a minimal non-Python FMI 3.0 co-simulation host for swreg's FMUs (swreg, MIT licence).
+ *
+ * It loads the plant and regulator FMUs (already extracted) through the FMI 3.0 C API
+ * (dlopen of binaries/x86_64-linux/<modelIdentifier>.so), instantiates them with eventModeUsed = true and
+ * runs the paper's loop in Event Mode, a calling sequence FMI 3.0 allows:
+ *   at each sample: fmi3EnterEventMode (from the second sample on), set sigma, get e, set the regulator's
+ *   e, get u, set the plant's u, fmi3UpdateDiscreteStates (again while an FMU asks for it),
+ *   fmi3EnterStepMode, fmi3DoStep
+ * and prints one line per sample: k, then e[1..p] with 17 significant digits.
+ *
+ * Usage: swreg_fmi3_host CONFIG   (the config of swreg_fmi_host.c, written by cosim.c_host.write_host_config)
+ * Build: gcc -O2 -o swreg_fmi3_host swreg_fmi3_host.c -ldl  (the file ships in swreg as cosim/host/)
+ */
+#include <dlfcn.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* The FMI 3.0 types this host needs, declared as the standard defines them. */
+typedef void *fmi3Instance;
+typedef void *fmi3InstanceEnvironment;
+typedef uint32_t fmi3ValueReference;
+typedef double fmi3Float64;
+typedef int32_t fmi3Int32;
+typedef bool fmi3Boolean;
+typedef const char *fmi3String;
+typedef enum { fmi3OK, fmi3Warning, fmi3Discard, fmi3Error, fmi3Fatal } fmi3Status;
+typedef void (*LogMessage)(fmi3InstanceEnvironment, fmi3Status, fmi3String, fmi3String);
+typedef void (*IntermediateUpdate)(fmi3InstanceEnvironment, fmi3Float64, fmi3Boolean, fmi3Boolean, fmi3Boolean,
+                                   fmi3Boolean, fmi3Boolean *, fmi3Float64 *);
+
+typedef fmi3Instance (*Instantiate)(fmi3String, fmi3String, fmi3String, fmi3Boolean, fmi3Boolean, fmi3Boolean,
+                                    fmi3Boolean, const fmi3ValueReference *, size_t, fmi3InstanceEnvironment,
+                                    LogMessage, IntermediateUpdate);
+typedef fmi3Status (*EnterInit)(fmi3Instance, fmi3Boolean, fmi3Float64, fmi3Float64, fmi3Boolean, fmi3Float64);
+typedef fmi3Status (*Simple)(fmi3Instance);
+typedef void (*FreeInstance)(fmi3Instance);
+typedef fmi3Status (*GetFloat64)(fmi3Instance, const fmi3ValueReference *, size_t, fmi3Float64 *, size_t);
+typedef fmi3Status (*SetFloat64)(fmi3Instance, const fmi3ValueReference *, size_t, const fmi3Float64 *, size_t);
+typedef fmi3Status (*SetInt32)(fmi3Instance, const fmi3ValueReference *, size_t, const fmi3Int32 *, size_t);
+typedef fmi3Status (*Update)(fmi3Instance, fmi3Boolean *, fmi3Boolean *, fmi3Boolean *, fmi3Boolean *, fmi3Boolean *,
+                             fmi3Float64 *);
+typedef fmi3Status (*DoStep)(fmi3Instance, fmi3Float64, fmi3Float64, fmi3Boolean, fmi3Boolean *, fmi3Boolean *,
+                             fmi3Boolean *, fmi3Float64 *);
+
+typedef struct {
+    void *lib;
+    fmi3Instance c;
+    const char *name;
+    Simple exit_init, enter_event, enter_step, terminate;
+    FreeInstance free_instance;
+    GetFloat64 get;
+    SetFloat64 set;
+    SetInt32 set_int;
+    Update update;
+    DoStep do_step;
+} Fmu;
+
+#define MAXV 64
+#define MAXK 1000000
+#define MAX_ITERATIONS 50
+
+static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
+    const char *name = env ? (const char *)env : "?";
+    if (status == fmi3OK) return;
+    fprintf(stderr, "[%s] %s (%s): %s\n", name, category ? category : "", status >= fmi3Error ? "error" : "warning",
+            message);
+}
+
+static void die(const char *what, const char *detail) {
+    fprintf(stderr, "swreg_fmi3_host: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
+    exit(2);
+}
+
+static void *sym(void *lib, const char *name) {
+    void *f = dlsym(lib, name);
+    if (!f) die("missing FMI function", name);
+    return f;
+}
+
+static void check(fmi3Status status, const Fmu *f, const char *call) {
+    if (status > fmi3Warning) {
+        fprintf(stderr, "swreg_fmi3_host: %s %s failed (status %d)\n", f->name, call, (int)status);
+        exit(1);
+    }
+}
+
+static void load(Fmu *f, const char *dir, const char *id, const char *token, const char *instance) {
+    char path[4096], resources[4200];
+    snprintf(path, sizeof path, "%s/binaries/x86_64-linux/%s.so", dir, id);
+    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) die("cannot load the FMU binary", dlerror());
+    f->name = instance;
+    Instantiate instantiate = (Instantiate)sym(f->lib, "fmi3InstantiateCoSimulation");
+    EnterInit enter_init = (EnterInit)sym(f->lib, "fmi3EnterInitializationMode");
+    f->exit_init = (Simple)sym(f->lib, "fmi3ExitInitializationMode");
+    f->enter_event = (Simple)sym(f->lib, "fmi3EnterEventMode");
+    f->enter_step = (Simple)sym(f->lib, "fmi3EnterStepMode");
+    f->terminate = (Simple)sym(f->lib, "fmi3Terminate");
+    f->free_instance = (FreeInstance)sym(f->lib, "fmi3FreeInstance");
+    f->get = (GetFloat64)sym(f->lib, "fmi3GetFloat64");
+    f->set = (SetFloat64)sym(f->lib, "fmi3SetFloat64");
+    f->set_int = (SetInt32)sym(f->lib, "fmi3SetInt32");
+    f->update = (Update)sym(f->lib, "fmi3UpdateDiscreteStates");
+    f->do_step = (DoStep)sym(f->lib, "fmi3DoStep");
+    snprintf(resources, sizeof resources, "%s/resources/", dir);
+    /* eventModeUsed = true, earlyReturnAllowed = false, no intermediate variables */
+    f->c = instantiate(instance, token, resources, false, true, true, false, NULL, 0, (void *)instance, log_message,
+                       NULL);
+    if (!f->c) die("fmi3InstantiateCoSimulation failed for", dir);
+    check(enter_init(f->c, false, 0.0, 0.0, false, 0.0), f, "fmi3EnterInitializationMode");
+    check(f->exit_init(f->c), f, "fmi3ExitInitializationMode"); /* -> Event Mode */
+}
+
+static int update(const Fmu *f) {
+    fmi3Boolean again = false, terminate = false, nominals = false, values = false, next_defined = false;
+    fmi3Float64 next = 0.0;
+    check(f->update(f->c, &again, &terminate, &nominals, &values, &next_defined, &next), f,
+          "fmi3UpdateDiscreteStates");
+    if (terminate) die("an FMU asked to terminate the simulation", f->name);
+    return again ? 1 : 0;
+}
+
+static void read_list(char *rest, fmi3ValueReference *out) {
+    int n = 0;
+    for (char *t = strtok(rest, " \t\n"); t && n < MAXV; t = strtok(NULL, " \t\n")) out[n++] = (fmi3ValueReference)atol(t);
+}
+
+int main(int argc, char **argv) {
+    if (argc != 2) die("usage: swreg_fmi3_host CONFIG", NULL);
+    FILE *cfg = fopen(argv[1], "r");
+    if (!cfg) die("cannot open", argv[1]);
+    char pdir[4096] = "", pid[256] = "", ptok[256] = "", rdir[4096] = "", rid[256] = "", rtok[256] = "";
+    int p = 0, m = 0, K = 0;
+    double ts = 0.0;
+    fmi3ValueReference ps[MAXV], pe[MAXV], pu[MAXV], rs[MAXV], re[MAXV], ru[MAXV];
+    int *sigma = malloc(sizeof(int) * MAXK);
+    static char line[1 << 22];
+    if (!sigma) die("out of memory", NULL);
+    while (fgets(line, sizeof line, cfg)) {
+        char key[64];
+        int off = 0;
+        if (sscanf(line, "%63s %n", key, &off) != 1) continue;
+        char *rest = line + off;
+        rest[strcspn(rest, "\n")] = 0;
+        if (!strcmp(key, "plant_dir")) strncpy(pdir, rest, sizeof pdir - 1);
+        else if (!strcmp(key, "plant_id")) strncpy(pid, rest, sizeof pid - 1);
+        else if (!strcmp(key, "plant_guid")) strncpy(ptok, rest, sizeof ptok - 1);
+        else if (!strcmp(key, "reg_dir")) strncpy(rdir, rest, sizeof rdir - 1);
+        else if (!strcmp(key, "reg_id")) strncpy(rid, rest, sizeof rid - 1);
+        else if (!strcmp(key, "reg_guid")) strncpy(rtok, rest, sizeof rtok - 1);
+        else if (!strcmp(key, "p")) p = atoi(rest);
+        else if (!strcmp(key, "m")) m = atoi(rest);
+        else if (!strcmp(key, "ts")) ts = atof(rest);
+        else if (!strcmp(key, "plant_sigma")) read_list(rest, ps);
+        else if (!strcmp(key, "plant_e")) read_list(rest, pe);
+        else if (!strcmp(key, "plant_u")) read_list(rest, pu);
+        else if (!strcmp(key, "reg_sigma")) read_list(rest, rs);
+        else if (!strcmp(key, "reg_e")) read_list(rest, re);
+        else if (!strcmp(key, "reg_u")) read_list(rest, ru);
+        else if (!strcmp(key, "sigma")) {
+            for (char *t = strtok(rest, " \t"); t && K < MAXK; t = strtok(NULL, " \t")) sigma[K++] = atoi(t);
+        } else die("unknown key in the config", key);
+    }
+    fclose(cfg);
+    if (p <= 0 || m <= 0 || p > MAXV || m > MAXV || ts <= 0 || K == 0) die("incomplete config", argv[1]);
+
+    Fmu plant, reg;
+    load(&plant, pdir, pid, ptok, "plant");
+    load(&reg, rdir, rid, rtok, "regulator");
+    double e[MAXV], u[MAXV];
+    for (int k = 0; k < K; k++) {
+        double t = k * ts; /* from the integer counter, never accumulated */
+        fmi3Int32 s = sigma[k];
+        if (k > 0) {
+            check(plant.enter_event(plant.c), &plant, "fmi3EnterEventMode");
+            check(reg.enter_event(reg.c), &reg, "fmi3EnterEventMode");
+        }
+        check(plant.set_int(plant.c, ps, 1, &s, 1), &plant, "fmi3SetInt32(sigma)");
+        check(reg.set_int(reg.c, rs, 1, &s, 1), &reg, "fmi3SetInt32(sigma)");
+        for (int it = 0;; it++) {
+            check(plant.get(plant.c, pe, (size_t)p, e, (size_t)p), &plant, "fmi3GetFloat64(e)");
+            check(reg.set(reg.c, re, (size_t)p, e, (size_t)p), &reg, "fmi3SetFloat64(e)");
+            check(reg.get(reg.c, ru, (size_t)m, u, (size_t)m), &reg, "fmi3GetFloat64(u)");
+            check(plant.set(plant.c, pu, (size_t)m, u, (size_t)m), &plant, "fmi3SetFloat64(u)");
+            int again = update(&plant);
+            again |= update(&reg);
+            if (!again) break;
+            if (it + 1 >= MAX_ITERATIONS) die("the event iteration does not end", NULL);
+        }
+        printf("%d", k);
+        for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
+        printf("\n");
+        check(plant.enter_step(plant.c), &plant, "fmi3EnterStepMode");
+        check(reg.enter_step(reg.c), &reg, "fmi3EnterStepMode");
+        fmi3Boolean event = false, stop = false, early = false;
+        fmi3Float64 reached = 0.0;
+        check(plant.do_step(plant.c, t, ts, true, &event, &stop, &early, &reached), &plant, "fmi3DoStep");
+        check(reg.do_step(reg.c, t, ts, true, &event, &stop, &early, &reached), &reg, "fmi3DoStep");
+    }
+    plant.terminate(plant.c);
+    reg.terminate(reg.c);
+    plant.free_instance(plant.c);
+    reg.free_instance(reg.c);
+    free(sigma);
+    return 0;
+}
