@@ -587,3 +587,17 @@ def test_no_compiler_is_a_one_line_error(tmp_path, example_spec, monkeypatch):
     with pytest.raises(FMUError, match="no C compiler found.*'--backend pythonfmu' needs none"):
         build_plant_fmu(example_spec, tmp_path / "p.fmu")
     assert not (tmp_path / "p.fmu").exists()
+
+
+def test_exact_coupling_does_not_warn_for_swreg_fmus(fmus):
+    """Both backends' FMUs are recognised as swreg's (generationTool, or PythonFMU with author swreg)."""
+    import warnings
+
+    from fmpy import read_model_description
+
+    from cosim.master import is_swreg_fmu
+
+    assert all(is_swreg_fmu(read_model_description(str(path))) for path in fmus)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cosimulate(*fmus, [1, 2, 1], coupling="exact")
