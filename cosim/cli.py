@@ -152,6 +152,12 @@ def _add_backend_option(p):
                         "but the host must provide Python and numpy)")
 
 
+def _add_fmi_version_option(p):
+    p.add_argument("--fmi-version", type=int, choices=[2, 3], default=2,
+                   help="FMI 2.0 Co-Simulation (default) or FMI 3.0 Co-Simulation with Event Mode (native backend "
+                        "only); the master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows")
+
+
 class _Formatter(argparse.RawDescriptionHelpFormatter):
     pass
 
@@ -195,7 +201,8 @@ def build_parser():
     p = _command(sub, "reproduce", "the paper's experiment end to end on the built-in example (or a spec)",
                  ["swreg reproduce -o swreg-out",
                   "swreg reproduce my_system.json -o out --sigma 1x50,2x50",
-                  "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/"])
+                  "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/",
+                  "swreg reproduce -o out3 --fmi-version 3   # FMI 3.0 FMUs, co-simulated in Event Mode"])
     p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
     p.add_argument("-o", "--out", default="swreg-out", metavar="DIR", help="output folder (default swreg-out)")
     p.add_argument("--force", action="store_true", help="replace swreg's files in an existing output folder")
@@ -203,6 +210,7 @@ def build_parser():
     _add_sigma_options(p, "the spec's experiment")
     _add_synthesis_options(p)
     _add_backend_option(p)
+    _add_fmi_version_option(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = _command(sub, "export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
@@ -216,6 +224,7 @@ def build_parser():
     _add_state_options(p, regulator=True)
     _add_sigma_options(p, "the spec's experiment, else the built-in example's")
     _add_backend_option(p)
+    _add_fmi_version_option(p)
     p.set_defaults(func=cmd_export)
 
     p = _command(sub, "simulate", "co-simulate a plant FMU and a regulator FMU",
@@ -231,6 +240,10 @@ def build_parser():
     p.add_argument("--engine", choices=["fmpy", "libcosim"], default="fmpy",
                    help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' "
                         "extra; at a switching instant its u(k) uses the previous mode, see the README)")
+    p.add_argument("--coupling", choices=["exact", "jacobi"], default="exact",
+                   help="fmpy engine: 'exact' (default), the paper's loop (FMI 3.0: in Event Mode; FMI 2.0: relies on "
+                        "the FMUs answering reads after writes, which FMI 2.0 does not promise) or 'jacobi', the "
+                        "conforming order of libcosim (a feedthrough arrives one sample late)")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p, "the table of switching.fmu beside the plant FMU, as the export wrote it")
     p.set_defaults(func=cmd_simulate)
@@ -363,7 +376,8 @@ def cmd_reproduce(args, out):
     sigma = _sigma_option(args, spec.n_modes)
     with TerminalProgress() as progress:
         result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
-                           xr0=args.xr0, sigma=sigma, force=args.force, progress=progress, backend=args.backend)
+                           xr0=args.xr0, sigma=sigma, force=args.force, progress=progress, backend=args.backend,
+                           fmi_version=args.fmi_version)
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -377,7 +391,7 @@ def cmd_export(args, out):
     spec = _spec_for(design, args.spec)
     sigma = _sigma_option(args, spec.n_modes)
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
-                        overwrite=args.force, backend=args.backend)
+                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 
@@ -394,7 +408,8 @@ def _interface_counts(path):
             root = ET.fromstring(z.read("modelDescription.xml"))
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return 0, 0
-    names = [sv.get("name") for sv in root.iter("ScalarVariable")]
+    variables = root.find("ModelVariables")
+    names = [v.get("name") for v in (variables if variables is not None else [])]  # FMI 2.0 and 3.0 alike
     return indexed_count(names, "e"), indexed_count(names, "u")
 
 
@@ -438,7 +453,8 @@ def cmd_simulate(args, out):
     else:
         from .master import cosimulate
 
-        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0)
+        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0,
+                             coupling=args.coupling)
     with staged(targets, force=args.force) as stage:
         if args.output:
             results.to_csv(stage[args.output])

@@ -9,7 +9,7 @@ import numpy as np
 
 from plant_fmu import __version__
 from plant_fmu.exceptions import OutputError, SwregError
-from plant_fmu.fmi import DEFAULT_BACKEND, check_backend
+from plant_fmu.fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, check_backend, check_fmi_version
 from plant_fmu.files import atomic_write, check_targets, staged
 from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
@@ -99,23 +99,28 @@ def _experiment_sigma(spec, sigma, fallback_to_example):
     raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
 
 
-def _check_backend_tools(backend):
-    """The backend's name checked, and for the native backend a C compiler found, before any work."""
+def _check_backend_tools(backend, fmi_version):
+    """The backend and FMI version checked, and for the native backend a C compiler found, before any work.
+
+    Returns the FMI version as an int."""
     check_backend(backend)
+    fmi_version = check_fmi_version(fmi_version, backend)
     if backend == "native":
         from plant_fmu.fmi.native import find_compiler
 
         find_compiler()
+    return fmi_version
 
 
 def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False,
-                backend=DEFAULT_BACKEND):
+                backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
     ``sigma`` (any form :func:`plant_fmu.signals.as_sigma` accepts) defaults
     to the spec's experiment signal, else the built-in example's.  ``backend``
     is ``"native"`` (generated C, the default: needs a C compiler now, nothing
-    at run time) or ``"pythonfmu"``.  Everything
+    at run time) or ``"pythonfmu"``; ``fmi_version`` is 2 (default) or 3 (FMI
+    3.0 Co-Simulation with Event Mode, native backend only).  Everything
     is checked first (design against spec, σ against the modes, initial
     states, the four targets: existing ones are refused unless ``overwrite``);
     the files are built in a staging folder and moved into place only when all
@@ -128,7 +133,7 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
 
     from .ssp import write_ssp
 
-    _check_backend_tools(backend)
+    fmi_version = _check_backend_tools(backend, fmi_version)
     out_dir = Path(out_dir)
     design.check_against(spec)
     sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
@@ -137,10 +142,10 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
     targets = {name: out_dir / name for name in EXPORT_FILES}
     with staged(targets.values(), force=overwrite) as stage:
         tmp = {name: stage[path] for name, path in targets.items()}
-        build_plant_fmu(spec, tmp["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, backend=backend)
-        build_regulator_fmu(design, tmp["regulator.fmu"], xr0=xr0, stop_time=stop, backend=backend)
-        build_switching_fmu(sigma.tolist(), spec.sampling_time, tmp["switching.fmu"], spec.n_modes,
-                            backend=backend)
+        versions = {"backend": backend, "fmi_version": fmi_version}
+        build_plant_fmu(spec, tmp["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, **versions)
+        build_regulator_fmu(design, tmp["regulator.fmu"], xr0=xr0, stop_time=stop, **versions)
+        build_switching_fmu(sigma.tolist(), spec.sampling_time, tmp["switching.fmu"], spec.n_modes, **versions)
         write_ssp(tmp["system.ssp"], tmp["plant.fmu"], tmp["regulator.fmu"], tmp["switching.fmu"], x0, xg0, xr0,
                   stop, spec.sampling_time)
     return dict(targets)
@@ -158,7 +163,7 @@ def _reporter(progress):
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
-              force=False, progress=True, backend=DEFAULT_BACKEND):
+              force=False, progress=True, backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
     """Run the paper's experiment end to end.
 
     Synthesize a regulator for ``spec`` (the built-in example by default),
@@ -187,6 +192,9 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         elapsed_seconds)`` at the start of each phase of :data:`PHASES`.
     backend : {"native", "pythonfmu"}
         How the FMUs are built (see :func:`plant_fmu.fmi.export_fmu`).
+    fmi_version : {2, 3}
+        FMI 2.0 (default) or FMI 3.0 FMUs; FMI 3.0 FMUs are co-simulated in
+        Event Mode, a calling sequence the standard allows.
 
     Returns
     -------
@@ -209,7 +217,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     from .plots import plot_error
 
     report_phase = _reporter(progress)
-    _check_backend_tools(backend)  # before any synthesis: the export would fail after it
+    fmi_version = _check_backend_tools(backend, fmi_version)  # before any synthesis: the export would fail after it
     spec = default_spec() if spec is None else spec
     options = SynthesisOptions() if options is None else options
     out_dir = _prepare_out_dir(out_dir, force)
@@ -233,7 +241,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         tmp = {name: stage[path] for name, path in targets.items()}
         design.save(tmp["design.json"])
         report_phase("building FMUs")
-        export_fmus(design, spec, tmp["plant.fmu"].parent, x0, xg0, xr0, sigma=sigma, backend=backend)
+        export_fmus(design, spec, tmp["plant.fmu"].parent, x0, xg0, xr0, sigma=sigma, backend=backend,
+                    fmi_version=fmi_version)
         report_phase("co-simulating")
         results = cosimulate(tmp["plant.fmu"], tmp["regulator.fmu"], sigma,
                              progress=bool(progress) and not callable(progress))
@@ -245,6 +254,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
             "swreg_version": __version__,
             "spec": spec.name,
             "fmu_backend": backend,
+            "fmi_version": f"{fmi_version}.0",
             "sampling_time_s": spec.sampling_time,
             "samples": len(results),
             "sigma": {"per_sample": [int(s) for s in sigma]},

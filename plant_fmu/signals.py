@@ -325,12 +325,15 @@ def fmu_mode_count(path):
         root = ET.fromstring(xml)
     except ET.ParseError:
         return None
-    for sv in root.iter("ScalarVariable"):
-        if sv.get("name") == "sigma":
-            integer = sv.find("Integer")
-            if integer is not None and integer.get("max") is not None:
-                try:
-                    return int(integer.get("max"))
-                except ValueError:
-                    return None
+    for var in root.iter():
+        if var.get("name") != "sigma":
+            continue
+        # FMI 2.0: <ScalarVariable name="sigma"><Integer max=".."/>; FMI 3.0: <Int32 name="sigma" max=".."/>
+        typed = var.find("Integer") if var.tag == "ScalarVariable" else var
+        if typed is not None and typed.get("max") is not None:
+            try:
+                return int(typed.get("max"))
+            except ValueError:
+                return None
+    return None
     return None

@@ -649,3 +649,17 @@ def test_cli_backend_choices_are_the_backends():
     for cmd in ("export", "reproduce"):
         opt = next(a for a in sub.choices[cmd]._actions if a.dest == "backend")
         assert tuple(opt.choices) == BACKENDS and opt.default == DEFAULT_BACKEND
+
+
+def test_exact_coupling_does_not_warn_for_swreg_fmus(fmus):
+    """Both backends' FMUs are recognised as swreg's (generationTool, or PythonFMU with author swreg)."""
+    import warnings
+
+    from fmpy import read_model_description
+
+    from cosim.master import is_swreg_fmu
+
+    assert all(is_swreg_fmu(read_model_description(str(path))) for path in fmus)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cosimulate(*fmus, [1, 2, 1], coupling="exact")
