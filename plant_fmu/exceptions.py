@@ -13,6 +13,7 @@ __all__ = [
     "DesignError",
     "NotSolvableError",
     "SolverError",
+    "LMISizeError",
     "FMUError",
     "SimulationError",
 ]
@@ -52,6 +53,10 @@ class NotSolvableError(SwregError, ValueError):
 
 class SolverError(SwregError, ValueError):
     """A convex solver did not return a result that passed the independent check."""
+
+
+class LMISizeError(SwregError, ValueError):
+    """An LMI is too large for the memory of this machine (``force=True`` tries anyway)."""
 
 
 class FMUError(SwregError, ValueError):

@@ -17,7 +17,8 @@ from .solvability import (
     solve_regulator_equations,
 )
 from .synthesis import SynthesisOptions, synthesize
-from .verify import Verification, closed_loop_matrices, find_common_lyapunov, jsr_lower_bound, verify
+from .verify import (Verification, closed_loop_matrices, find_common_lyapunov, find_switched_lyapunov,
+                     jsr_lower_bound, structured_certificate, verify)
 
 __all__ = [
     "subspaces",
@@ -41,6 +42,8 @@ __all__ = [
     "Verification",
     "closed_loop_matrices",
     "find_common_lyapunov",
+    "find_switched_lyapunov",
+    "structured_certificate",
     "jsr_lower_bound",
     "verify",
 ]

@@ -1,4 +1,4 @@
-"""LMIs for common-Lyapunov state feedback and output injection (cvxpy + Clarabel).
+"""LMIs for common-Lyapunov state feedback and output injection.
 
 State feedback (Lemma 2 of the method): find ``W = W^T >= I`` and ``Y_i`` with
 
@@ -28,19 +28,24 @@ state-feedback code on ``(A_i^T, E_i^T)`` gives ``G_i = F_i^T`` and
 ``S = W``; the direct form ``[[alpha^2 S, (S A_i + Z_i E_i)^T], [S A_i + Z_i
 E_i, S]] >= eps I`` with ``Z_i = S G_i`` holds for the result.
 
-Every result is re-checked by :func:`certificates.lyapunov_rate`; a solver
-answer that does not pass the check is never returned.
+The LMI is solved by :func:`regulator_fmu.sdp.solve_lmi` (CVXOPT with a
+Kronecker-structured Schur complement; Clarabel through cvxpy as a second
+opinion on small problems).  Every result is re-checked by
+:func:`certificates.check_certificate` (the tolerance policy shared with
+verification); a solver answer that does not pass the check is never
+returned.  Before any solve the size of the LMI is compared with the free
+memory (:func:`regulator_fmu.sdp.check_size`).
 """
 
 import warnings
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 
-from plant_fmu.exceptions import SolverError
+from plant_fmu.exceptions import SolverError, SpecError
 
-from .certificates import lyapunov_rate
+from . import sdp
+from .certificates import RATE_MARGIN, check_certificate
 from .subspaces import kernel
 
 __all__ = ["LMIOptions", "GainResult", "state_feedback_gains", "output_injection_gains", "DecayRateWarning"]
@@ -67,20 +72,29 @@ class LMIOptions:
     fallback : bool
         When ``alpha`` is not reachable, bisect for the best reachable rate and
         use a slightly slower one (with a :class:`DecayRateWarning`).
+    force : bool
+        Solve even when the LMI looks too large for the free memory (otherwise
+        :class:`~plant_fmu.exceptions.LMISizeError`).
+
+    Raises
+    ------
+    SpecError
+        For an option out of range.
     """
 
     alpha: float = 0.9
     eps: float = 1e-7
     gain_objective: str = "min_gain"
     fallback: bool = True
+    force: bool = False
 
     def __post_init__(self):
         if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 1.0):
-            raise ValueError(f"decay rate alpha must lie in (0, 1); got {self.alpha!r}")
+            raise SpecError(f"decay rate alpha must lie in (0, 1); got {self.alpha!r}")
         if self.gain_objective not in ("min_gain", "max_decay"):
-            raise ValueError(f"gain_objective must be 'min_gain' or 'max_decay'; got {self.gain_objective!r}")
-        if not self.eps > 0:
-            raise ValueError(f"eps must be positive; got {self.eps!r}")
+            raise SpecError(f"gain_objective must be 'min_gain' or 'max_decay'; got {self.gain_objective!r}")
+        if not (isinstance(self.eps, (int, float)) and self.eps > 0):
+            raise SpecError(f"eps must be positive; got {self.eps!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,29 +127,37 @@ class GainResult:
     note: str = ""
 
 
+#: largest rate the bisection asks for; certified rates must stay below 1 - RATE_MARGIN
+ALPHA_MAX = 1.0 - 10 * RATE_MARGIN
+#: problems up to this order get Clarabel as a second opinion when CVXOPT gives nothing certified
+CLARABEL_MAX_ORDER = 30
+
+
 class _FeedbackLMI:
     """The state-feedback problem for given (A_i, B_i), ``Y_i`` eliminated, alpha a parameter."""
 
-    def __init__(self, As, Bs, options):
+    def __init__(self, As, Bs, options, what="state feedback"):
         self.As = [np.asarray(A, float) for A in As]
         self.Bs = [np.asarray(B, float) for B in Bs]
         n = self.As[0].shape[0]
         self.n = n
         self.opts = options
-        self.alpha2 = cp.Parameter(nonneg=True)
-        self.W = cp.Variable((n, n), symmetric=True)
-        cons = [self.W >> np.eye(n)]
+        self.what = what
+        self.blocks = []
         for A, B in zip(self.As, self.Bs):
             Nb = kernel(B.T) if B.shape[1] else np.eye(n)
             if Nb.shape[1] == 0:
                 continue  # B_i has full row rank: any rate is reachable in this mode
-            Q = Nb.T @ (A @ self.W @ A.T - self.alpha2 * self.W) @ Nb
-            cons.append(0.5 * (Q + Q.T) << -options.eps * np.eye(Nb.shape[1]))
-        # small trace keeps W (and so P = W^-1) well conditioned
-        self.problem = cp.Problem(cp.Minimize(cp.trace(self.W) / n), cons)
+            self.blocks.append((Nb.T @ A, Nb.T))
+        sdp.check_size(what, (n,), [U.shape[0] for U, _ in self.blocks], force=options.force)
+        self.last_reason = ""
 
-    def _gains(self, alpha):
-        W = 0.5 * (self.W.value + self.W.value.T)
+    def _problem(self, alpha):
+        cons = tuple((sdp.Term(0, 1.0, U), sdp.Term(0, -float(alpha) ** 2, V)) for U, V in self.blocks)
+        return sdp.LMIProblem(dims=(self.n,), constraints=cons, eps=self.opts.eps)
+
+    def _gains(self, W, alpha):
+        W = 0.5 * (W + W.T)
         P = np.linalg.inv(W)
         P = 0.5 * (P + P.T)
         Fs = []
@@ -150,31 +172,59 @@ class _FeedbackLMI:
             Fs.append(F)
         return Fs, P
 
+    def _accept(self, W, alpha, status):
+        try:
+            Fs, P = self._gains(W, alpha)
+        except np.linalg.LinAlgError:
+            self.last_reason = "the solver's W is singular"
+            return None
+        closed = [A + B @ F for A, B, F in zip(self.As, self.Bs, Fs)]
+        check = check_certificate(P, closed)
+        # the shared tolerance policy, and the rate asked for (small slack for solver accuracy)
+        if check.ok and check.rate <= alpha * (1.0 + 1e-4) + 1e-6:
+            return Fs, P, check.rate, status
+        self.last_reason = check.reason or f"certified rate {check.rate:.6f} above the requested {alpha:.6f}"
+        return None
+
+    def _clarabel(self, alpha):
+        import cvxpy as cp
+
+        n = self.n
+        W = cp.Variable((n, n), symmetric=True)
+        cons = [W >> np.eye(n)]
+        for U, V in self.blocks:
+            Q = U @ W @ U.T - float(alpha) ** 2 * (V @ W @ V.T)
+            cons.append(0.5 * (Q + Q.T) << -self.opts.eps * np.eye(U.shape[0]))
+        prob = cp.Problem(cp.Minimize(cp.trace(W) / n), cons)
+        try:
+            with warnings.catch_warnings():
+                # an inaccurate answer is judged by the eigenvalue check, not by its status
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=cp.CLARABEL, max_iter=500)
+        except cp.error.SolverError:
+            return None, "solver error"
+        if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED) or W.value is None:
+            return None, prob.status
+        return W.value, prob.status
+
     def solve(self, alpha):
         """Return ``(gains, P, rate, status)`` or ``None`` when infeasible or uncertified."""
-        self.alpha2.value = float(alpha) ** 2
-        for attempt in range(2):
-            try:
-                with warnings.catch_warnings():
-                    # an inaccurate answer is judged by the eigenvalue check below, not by its status
-                    warnings.simplefilter("ignore", UserWarning)
-                    if attempt == 0:
-                        self.problem.solve(solver=cp.CLARABEL)
-                    else:  # a retry with more iterations
-                        self.problem.solve(solver=cp.CLARABEL, max_iter=500)
-            except cp.error.SolverError:
+        # a loose solve first (enough for a strictly feasible W), a tight one if its W is not certified;
+        # only the tight solve's infeasibility verdict is believed (the loose one errs on ill-conditioned problems)
+        for tight, (reltol, feastol) in enumerate(((1e-3, 1e-4), (1e-7, 1e-8))):
+            res = sdp.solve_lmi(self._problem(alpha), reltol=reltol, feastol=feastol)
+            if res.X is None:
+                self.last_reason = f"solver: {res.status}"
+                if tight and res.status == "primal infeasible":
+                    return None
                 continue
-            status = self.problem.status
-            if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED):
-                return None
-            if self.W.value is None:
-                continue
-            Fs, P = self._gains(alpha)
-            closed = [A + B @ F for A, B, F in zip(self.As, self.Bs, Fs)]
-            rate = lyapunov_rate(P, closed)
-            # accept only what the eigenvalue check confirms (small slack for solver accuracy)
-            if rate < 1.0 and rate <= alpha * (1.0 + 1e-4) + 1e-6:
-                return Fs, P, rate, status
+            got = self._accept(res.X[0], alpha, res.status)
+            if got is not None:
+                return got
+        if self.n <= CLARABEL_MAX_ORDER:
+            W, status = self._clarabel(alpha)
+            if W is not None:
+                return self._accept(W, alpha, status)
         return None
 
 
@@ -204,7 +254,7 @@ def _shrink(A, B, F, P, alpha, safety=0.98):
     return float(min(1.0, np.sqrt(1.0 / mu)) * safety)
 
 
-def _best_alpha(lmi, lo, hi=1.0 - 1e-6, tol=5e-3):
+def _best_alpha(lmi, lo, hi=ALPHA_MAX, tol=5e-3):
     """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
     if lmi.solve(hi) is None:
         return None
@@ -228,14 +278,14 @@ def _solve_with_fallback(lmi, options, what):
         best = _best_alpha(lmi, alpha)
         if best is None:
             raise SolverError(
-                f"{what}: no common quadratic Lyapunov function exists for any decay rate below 1 "
-                "(the LMI is infeasible at rate 0.999999)"
+                f"{what}: no common quadratic Lyapunov function certified for any decay rate up to {ALPHA_MAX} "
+                f"(rates within {RATE_MARGIN:g} of 1 are not certified; last check: {lmi.last_reason})"
             )
-        alpha_used = min(best + 0.1 * (1.0 - best), 1.0 - 1e-6)
+        alpha_used = min(best + 0.1 * (1.0 - best), ALPHA_MAX)
         res = lmi.solve(alpha_used)
         if res is None:
-            res = lmi.solve(min(best + 0.5 * (1 - best), 1.0 - 1e-6))
-            alpha_used = min(best + 0.5 * (1 - best), 1.0 - 1e-6)
+            alpha_used = min(best + 0.5 * (1 - best), ALPHA_MAX)
+            res = lmi.solve(alpha_used)
         if res is None:
             raise SolverError(f"{what}: the LMI could not be solved to a certified result near rate {best:.4f}")
         note = (f"{what}: decay rate {alpha:g} is not reachable; the best reachable is about {best:.4f}, "
@@ -264,10 +314,12 @@ def state_feedback_gains(As, Bs, options=None, what="state feedback"):
     Raises
     ------
     SolverError
-        When no certified solution exists for any rate below one.
+        When no certified solution exists for any rate up to ``ALPHA_MAX``.
+    LMISizeError
+        When the LMI would not fit in memory (``options.force`` overrides).
     """
     options = LMIOptions() if options is None else options
-    return _solve_with_fallback(_FeedbackLMI(As, Bs, options), options, what)
+    return _solve_with_fallback(_FeedbackLMI(As, Bs, options, what), options, what)
 
 
 def output_injection_gains(As, Es, options=None, what="output injection"):
@@ -283,11 +335,14 @@ def output_injection_gains(As, Es, options=None, what="output injection"):
         ``gains[i]`` is ``G_i``; ``lyapunov`` is ``S``.
     """
     options = LMIOptions() if options is None else options
-    dual = _FeedbackLMI([A.T for A in As], [E.T for E in Es], options)
+    dual = _FeedbackLMI([A.T for A in As], [E.T for E in Es], options, what)
     res = _solve_with_fallback(dual, options, what)
     Gs = tuple(F.T for F in res.gains)
     S = np.linalg.inv(res.lyapunov)
     S = 0.5 * (S + S.T)
-    rate = lyapunov_rate(S, [A + G @ E for A, G, E in zip(As, Gs, Es)])
+    check = check_certificate(S, [A + G @ E for A, G, E in zip(As, Gs, Es)])
+    if not check.ok:
+        raise SolverError(f"{what}: the observer's Lyapunov matrix S = W^-1 is not certified: {check.reason}")
+    rate = check.rate
     return GainResult(gains=Gs, lyapunov=S, alpha_requested=res.alpha_requested, alpha_used=res.alpha_used,
                       rate=rate, status=res.status, note=res.note)

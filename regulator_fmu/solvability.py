@@ -19,9 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant_fmu.exceptions import SolverError
+from plant_fmu.exceptions import SolverError, SpecError
 
 from . import subspaces as sp
+from ._runtime import Progress, blas_threads
 from .lmi import LMIOptions, GainResult, output_injection_gains, state_feedback_gains
 
 __all__ = ["Condition", "RegulatorEquations", "SolvabilityReport", "solve_regulator_equations", "check_solvability"]
@@ -224,8 +225,12 @@ class SolvabilityReport:
 INTERNAL_AUTO_MAX_DIM = 30
 
 
-def check_solvability(spec, feedback_options=None, observer_options=None, internal="auto"):
+def check_solvability(spec, feedback_options=None, observer_options=None, internal="auto", progress=None):
     """Check every condition of the regulator problem with quadratic stability.
+
+    The cheap conditions come first: when condition (i) or the regulator
+    equations fail, no LMI is solved (the LMI conditions are then reported as
+    not computed).
 
     Parameters
     ----------
@@ -236,48 +241,94 @@ def check_solvability(spec, feedback_options=None, observer_options=None, intern
         Whether to solve the LMI of condition (ii), which is reported but not
         required: ``"auto"`` solves it when ``dim V*_R ∩ P <= 30`` (it costs as
         much as the gain LMIs on large systems).
+    progress : callable, optional
+        Called as ``progress(phase, elapsed_seconds)`` when a phase starts.
 
     Returns
     -------
     SolvabilityReport
         Never raises for an unsolvable problem: the report says what failed.
+
+    Raises
+    ------
+    LMISizeError
+        When an LMI would not fit in memory (``LMIOptions.force`` overrides).
     """
+    if internal not in ("auto", True, False):
+        raise SpecError(f"internal must be 'auto', True or False; got {internal!r}")
+    with blas_threads():
+        return _check_solvability(spec, feedback_options, observer_options, internal,
+                                  progress if isinstance(progress, Progress) else Progress(progress))
+
+
+def _not_computed(key, title, why):
+    return Condition(key, title, False, f"not computed: {why}", required=False)
+
+
+TITLES = {
+    "ii": "condition (ii) V*_R ∩ P internally quadratically stabilizable",
+    "stabilizability": "plant quadratically stabilizable by mode-dependent state feedback",
+    "detectability": "extended system quadratically detectable through e by mode-dependent injection",
+}
+
+
+def _check_solvability(spec, feedback_options, observer_options, internal, progress):
     n, ng, n_e = spec.n, spec.ng, spec.n_e
+    progress("subspaces")
     Ae, Be, Ee = spec.extended()
     K = sp.intersection(*[sp.kernel(E) for E in Ee])
     V_R, steps = sp.max_robust_controlled_invariant(Ae, Be, K, return_steps=True)
     P = sp.plant_subspace(n, ng)
-    conds = []
 
     total = sp.dim(sp.subspace_sum(V_R, P))
     c1 = total == n_e
-    conds.append(Condition(
+    cond_i = Condition(
         "i", "condition (i) V*_R + P = X_e", c1,
         f"dim V*_R = {sp.dim(V_R)} (dim ker E_e = {sp.dim(K)}), dim(V*_R + P) = {total} of {n_e}"
         + ("" if c1 else f"; {n_e - total} exosystem direction(s) cannot be followed with e = 0 in every mode "
                          "(too few inputs, or a reference the plant cannot reproduce)"),
-    ))
+    )
+
+    progress("regulator equations")
+    eqs = solve_regulator_equations(spec)
+    V = np.vstack([eqs.Pi, np.eye(ng)]) if eqs.solvable else None
+    if eqs.solvable:
+        detail = (f"{eqs.unknowns} unknowns, {eqs.equations} equations, rank {eqs.rank}, residual {eqs.residual:.1e}, "
+                  + ("unique solution" if eqs.unique else "solution not unique (minimum-norm one used)"))
+    else:
+        detail = (f"no common Π: least-squares residual {eqs.residual:.2e} with {eqs.unknowns} unknowns, rank "
+                  f"{eqs.rank}; no steady state x = Π xg keeps e = 0 in every mode, so no robust controlled "
+                  "invariant complement V of P exists inside V*_R")
+    cond_eq = Condition("regulator_equations",
+                        "regulator equations with a common Π (V = Im[Π; I] robust controlled invariant)",
+                        eqs.solvable, detail)
+
+    # the LMIs only when the cheap conditions hold
+    cheap_fail = [c.key for c in (cond_i, cond_eq) if not c.holds]
+    why = ("condition " + " and ".join("(i)" if k == "i" else "the regulator equations" for k in cheap_fail)
+           + " fail" + ("s" if len(cheap_fail) == 1 else "") + ", so no LMI was solved")
 
     R = sp.intersection(V_R, P)
-    if internal not in ("auto", True, False):
-        raise ValueError(f"internal must be 'auto', True or False; got {internal!r}")
-    if internal is False or (internal == "auto" and sp.dim(R) > INTERNAL_AUTO_MAX_DIM):
-        conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
-                               f"not computed: dim V*_R ∩ P = {sp.dim(R)}"
-                               + (f" > {INTERNAL_AUTO_MAX_DIM}" if internal == "auto" else "")
-                               + " (informative only; check_solvability(..., internal=True) computes it)",
-                               required=False))
+    if cheap_fail:
+        cond_ii = _not_computed("ii", TITLES["ii"], why)
+    elif internal is False or (internal == "auto" and sp.dim(R) > INTERNAL_AUTO_MAX_DIM):
+        cond_ii = Condition("ii", TITLES["ii"], True,
+                            f"not computed: dim V*_R ∩ P = {sp.dim(R)}"
+                            + (f" > {INTERNAL_AUTO_MAX_DIM}" if internal == "auto" else "")
+                            + " (informative only; check_solvability(..., internal=True) computes it)",
+                            required=False)
     elif sp.dim(R) == 0:
-        conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
-                               "V*_R ∩ P = {0}: no internal dynamics"))
+        cond_ii = Condition("ii", TITLES["ii"], True, "V*_R ∩ P = {0}: no internal dynamics")
     else:
+        progress("condition (ii) LMI")
         L0, Bred = _internal_dynamics(spec, V_R, R)
+        force = bool(feedback_options is not None and feedback_options.force)
         try:
-            res = state_feedback_gains(L0, Bred, LMIOptions(alpha=1.0 - 1e-6, gain_objective="max_decay",
-                                                            fallback=False), what="internal dynamics")
-            conds.append(Condition("ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", True,
-                                   f"dim V*_R ∩ P = {sp.dim(R)}; common Lyapunov function found, "
-                                   f"certified rate {res.rate:.4f}"))
+            res = state_feedback_gains(L0, Bred, LMIOptions(alpha=1.0 - 1e-5, gain_objective="max_decay",
+                                                            fallback=False, force=force), what="internal dynamics")
+            cond_ii = Condition("ii", TITLES["ii"], True,
+                                f"dim V*_R ∩ P = {sp.dim(R)}; common Lyapunov function found, "
+                                f"certified rate {res.rate:.4f}")
         except SolverError:
             unstab = []
             for i, (L, B) in enumerate(zip(L0, Bred), start=1):
@@ -288,45 +339,36 @@ def check_solvability(spec, feedback_options=None, observer_options=None, intern
             per_mode = ("uncontrollable unstable internal eigenvalues " + ", ".join(unstab) if unstab else
                         "each mode's internal dynamics is stabilizable on its own, but no common quadratic "
                         "Lyapunov function exists for them")
-            conds.append(Condition(
-                "ii", "condition (ii) V*_R ∩ P internally quadratically stabilizable", False,
-                f"dim V*_R ∩ P = {sp.dim(R)}; the LMI is infeasible at rate 0.999999: {per_mode}. Not required by "
+            cond_ii = Condition(
+                "ii", TITLES["ii"], False,
+                f"dim V*_R ∩ P = {sp.dim(R)}; the LMI is infeasible at rate 0.99999: {per_mode}. Not required by "
                 "the observer-based construction, which stabilizes the plant side by full state feedback",
-                required=False))
-
-    eqs = solve_regulator_equations(spec)
-    V = np.vstack([eqs.Pi, np.eye(ng)]) if eqs.solvable else None
-    if eqs.solvable:
-        detail = (f"{eqs.unknowns} unknowns, {eqs.equations} equations, rank {eqs.rank}, residual {eqs.residual:.1e}, "
-                  + ("unique solution" if eqs.unique else "solution not unique (minimum-norm one used)"))
-    else:
-        detail = (f"no common Π: least-squares residual {eqs.residual:.2e} with {eqs.unknowns} unknowns, rank "
-                  f"{eqs.rank}; no steady state x = Π xg keeps e = 0 in every mode, so no robust controlled "
-                  "invariant complement V of P exists inside V*_R")
-    conds.append(Condition("regulator_equations",
-                           "regulator equations with a common Π (V = Im[Π; I] robust controlled invariant)",
-                           eqs.solvable, detail))
+                required=False)
 
     feedback = observer = None
-    try:
-        feedback = state_feedback_gains([mo.A for mo in spec.modes], [mo.B for mo in spec.modes],
-                                        feedback_options, what="state feedback")
-        conds.append(Condition("stabilizability", "plant quadratically stabilizable by mode-dependent state feedback",
-                               True, f"rate {feedback.rate:.4f} certified (requested {feedback.alpha_requested:g})"
-                               + (f"; {feedback.note}" if feedback.note else "")))
-    except SolverError as exc:
-        conds.append(Condition("stabilizability", "plant quadratically stabilizable by mode-dependent state feedback",
-                               False, str(exc)))
-    try:
-        observer = output_injection_gains(Ae, Ee, observer_options, what="output injection")
-        conds.append(Condition("detectability",
-                               "extended system quadratically detectable through e by mode-dependent injection",
-                               True, f"rate {observer.rate:.4f} certified (requested {observer.alpha_requested:g})"
-                               + (f"; {observer.note}" if observer.note else "")))
-    except SolverError as exc:
-        conds.append(Condition("detectability",
-                               "extended system quadratically detectable through e by mode-dependent injection",
-                               False, str(exc) + "; the error does not reveal every exosystem and plant mode"))
+    if cheap_fail:
+        cond_s = _not_computed("stabilizability", TITLES["stabilizability"], why)
+        cond_d = _not_computed("detectability", TITLES["detectability"], why)
+    else:
+        progress("state-feedback LMI")
+        try:
+            feedback = state_feedback_gains([mo.A for mo in spec.modes], [mo.B for mo in spec.modes],
+                                            feedback_options, what="state feedback")
+            cond_s = Condition("stabilizability", TITLES["stabilizability"], True,
+                               f"rate {feedback.rate:.4f} certified (requested {feedback.alpha_requested:g})"
+                               + (f"; {feedback.note}" if feedback.note else ""))
+        except SolverError as exc:
+            cond_s = Condition("stabilizability", TITLES["stabilizability"], False, str(exc))
+        progress("output-injection LMI")
+        try:
+            observer = output_injection_gains(Ae, Ee, observer_options, what="output injection")
+            cond_d = Condition("detectability", TITLES["detectability"], True,
+                               f"rate {observer.rate:.4f} certified (requested {observer.alpha_requested:g})"
+                               + (f"; {observer.note}" if observer.note else ""))
+        except SolverError as exc:
+            cond_d = Condition("detectability", TITLES["detectability"], False,
+                               str(exc) + "; the error does not reveal every exosystem and plant mode")
+    conds = [cond_i, cond_ii, cond_eq, cond_s, cond_d]
 
     comparisons = {}
     pub = spec.published or {}

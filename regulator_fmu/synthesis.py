@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_fmu.exceptions import NotSolvableError, SpecError
+from plant_fmu.exceptions import NotSolvableError, SolverError, SpecError
 
+from ._runtime import Progress, blas_threads
 from .design import Design
 from .lmi import LMIOptions
 from .solvability import check_solvability
@@ -38,6 +39,8 @@ class SynthesisOptions:
     fallback : bool
         Fall back to the best reachable rate when the requested one cannot be
         reached (reported in ``Design.notes``).
+    force : bool
+        Solve LMIs even when they look too large for the free memory.
     """
 
     feedback_alpha: float = DEFAULT_ALPHA
@@ -45,16 +48,19 @@ class SynthesisOptions:
     gain_objective: str = "min_gain"
     eps: float = 1e-7
     fallback: bool = True
+    force: bool = False
 
     def lmi(self, which):
+        """The :class:`LMIOptions` of the ``"feedback"`` or ``"observer"`` LMI."""
         alpha = self.feedback_alpha if which == "feedback" else self.observer_alpha
         try:
-            return LMIOptions(alpha=alpha, eps=self.eps, gain_objective=self.gain_objective, fallback=self.fallback)
-        except ValueError as exc:
+            return LMIOptions(alpha=alpha, eps=self.eps, gain_objective=self.gain_objective, fallback=self.fallback,
+                              force=self.force)
+        except SpecError as exc:
             raise SpecError(f"{which} option: {exc}") from None
 
 
-def synthesize(spec, options=None, report=None):
+def synthesize(spec, options=None, report=None, progress=None):
     """Synthesize a switching regulator for ``spec``.
 
     Parameters
@@ -63,6 +69,9 @@ def synthesize(spec, options=None, report=None):
     options : SynthesisOptions, optional
     report : SolvabilityReport, optional
         A report already computed with the same options (saves the LMIs).
+    progress : callable, optional
+        Called as ``progress(phase, elapsed_seconds)`` when a phase starts
+        (nothing is printed by the engine).
 
     Returns
     -------
@@ -74,10 +83,22 @@ def synthesize(spec, options=None, report=None):
     ------
     NotSolvableError
         When a required condition fails; ``exc.report`` has the details.
+    SolverError
+        When the assembled loop fails the certificate check that
+        :func:`~regulator_fmu.verify.verify` applies (same tolerance policy).
+    LMISizeError
+        When an LMI would not fit in memory (``options.force`` overrides).
     """
     options = SynthesisOptions() if options is None else options
+    with blas_threads():
+        return _synthesize(spec, options, report, Progress(progress))
+
+
+def _synthesize(spec, options, report, progress):
+    from .verify import structured_certificate
+
     if report is None:
-        report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"))
+        report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"), progress=progress)
     if not report.solvable:
         failed = report.failed
         raise NotSolvableError(
@@ -108,6 +129,14 @@ def synthesize(spec, options=None, report=None):
     }
     notes = tuple(x for x in (report.feedback.note, report.observer.note) if x)
     notes += tuple(f"{c.title}: {c.detail}" for c in report.conditions if not c.required and not c.holds)
-    return Design(N=tuple(N), M=tuple(M), L=tuple(L), K=tuple(K), sampling_time=spec.sampling_time,
-                  F_e=tuple(F_e), G_e=tuple(G_e), F_x=tuple(F_x), Gamma=tuple(eqs.Gammas), Pi=Pi,
-                  certificates=certificates, spec=spec, report=report.to_dict(), notes=notes)
+    design = Design(N=tuple(N), M=tuple(M), L=tuple(L), K=tuple(K), sampling_time=spec.sampling_time,
+                    F_e=tuple(F_e), G_e=tuple(G_e), F_x=tuple(F_x), Gamma=tuple(eqs.Gammas), Pi=Pi,
+                    certificates=certificates, spec=spec, report=report.to_dict(), notes=notes)
+    # the loop is checked with verify's own certificate and policy: synthesis never claims what verify rejects
+    progress("loop certificate")
+    loop = structured_certificate(spec, design)
+    if loop is None or not loop[1].ok:
+        reason = loop[1].reason if loop is not None else "no block-diagonal weighting certifies the loop"
+        raise SolverError(f"the synthesized loop is not certified: {reason}")
+    certificates["rate_loop"] = loop[1].rate
+    return design
