@@ -2,14 +2,19 @@
 
 Each case runs in a fresh subprocess, so its peak resident memory (ru_maxrss)
 and its time are its own.  Times exclude imports; "first" is the first
-synthesis in the process (cvxpy compiles its problems then), "warm" the
-median of three more.
+synthesis in the process, "warm" the median of three more (example only),
+"verify" the time of ``verify`` on the design, and "kind" the certificate
+kind that certified the loop.  Random systems: ramp references (ng = 2p),
+modes near a stable nominal plant (``tests/_systems.random_solvable_spec``),
+n = 6 ... 60 and 2 ... 8 modes.  The load average is printed before and
+after: the machine may be shared.
 
 Usage: python benchmarks/bench_synthesis.py [--max-seconds S] [--max-n N]
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -44,6 +49,7 @@ t_verify = time.perf_counter() - t
 warm.sort()
 print(json.dumps({"import_s": t_import, "first_s": first, "warm_s": warm[len(warm) // 2] if warm else None,
                   "verify_s": t_verify, "certified": v.certified, "n_e": spec.n_e, "nr": design.nr,
+                  "kind": v.certificate_kind + " (" + v.certificate_source + ")",
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
@@ -66,11 +72,12 @@ def main():
     ap.add_argument("--max-n", type=int, default=60, help="skip random systems with more plant states")
     args = ap.parse_args()
     cases = [{"kind": "example", "repeat": 3, "label": "worked example (n=6, m=3, p=2, ng=4, 2 modes)"}]
-    for n, modes in ((6, 2), (12, 2), (12, 4), (12, 8), (24, 2), (24, 4), (24, 8), (40, 2), (60, 2)):
+    for n, modes in [(n, k) for n in (6, 12, 24, 40, 60) for k in (2, 4, 8)]:
         cases.append({"kind": "random", "n": n, "m": 3, "p": 2, "modes": modes, "repeat": 0,
                       "label": f"random ramps n={n}, m=3, p=2, ng=4, {modes} modes"})
-    print(f"python {sys.version.split()[0]}, one subprocess per case, limit {args.max_seconds:g} s each")
-    print(f"{'case':<48} {'first [s]':>10} {'warm [s]':>9} {'verify [s]':>10} {'peak RSS [MB]':>14}  certified")
+    print(f"python {sys.version.split()[0]}, one subprocess per case, limit {args.max_seconds:g} s each, "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"{'case':<48} {'first [s]':>10} {'warm [s]':>9} {'verify [s]':>10} {'peak RSS [MB]':>14}  certified  kind")
     for case in cases:
         if case.get("n", 0) > args.max_n:
             continue
@@ -80,7 +87,8 @@ def main():
             continue
         warm = f"{res['warm_s']:.3f}" if res["warm_s"] is not None else "-"
         print(f"{case['label']:<48} {res['first_s']:>10.3f} {warm:>9} {res['verify_s']:>10.3f} "
-              f"{res['peak_rss_mb']:>14.0f}  {res['certified']}", flush=True)
+              f"{res['peak_rss_mb']:>14.0f}  {str(res['certified']):<9}  {res['kind']}", flush=True)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -38,7 +38,51 @@ def _add_synthesis_options(p):
                    help="shrink gains as far as the decay rate allows (default) or keep the most contracting ones")
 
 
+class _PhaseTicker:
+    """Show the engine's phase and elapsed time on stderr, only on a terminal and after about 2 s."""
+
+    def __init__(self, stream=None, after=2.0):
+        import threading
+
+        self.stream = sys.stderr if stream is None else stream
+        self.after, self.phase, self.elapsed = after, "", 0.0
+        self.active = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True) if self.active else None
+        self._shown = False
+
+    def __call__(self, phase, elapsed):
+        self.phase, self.elapsed = phase, elapsed
+
+    def _run(self):
+        import time
+
+        t0 = time.perf_counter()
+        while not self._stop.wait(0.5):
+            t = time.perf_counter() - t0
+            if t >= self.after:
+                self.stream.write(f"\r\033[Kswreg: {self.phase} ... {t:.0f} s")
+                self.stream.flush()
+                self._shown = True
+
+    def __enter__(self):
+        if self._thread is not None:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            if self._shown:
+                self.stream.write("\r\033[K")
+                self.stream.flush()
+        return False
+
+
 def cmd_synthesize(args, out):
+    import dataclasses
+
     from regulator_fmu.solvability import check_solvability
     from regulator_fmu.synthesis import synthesize
 
@@ -46,13 +90,17 @@ def cmd_synthesize(args, out):
     output = Path(args.output)
     if output.exists() and not args.force:
         raise SwregError(f"{output} exists already; not overwriting it (use --force)")
-    opts = _synthesis_options(args)
-    report = check_solvability(spec, opts.lmi("feedback"), opts.lmi("observer"))
+    opts = dataclasses.replace(_synthesis_options(args), force=args.force_size)
+    with _PhaseTicker() as ticker:
+        report = check_solvability(spec, opts.lmi("feedback"), opts.lmi("observer"), progress=ticker)
     print(f"spec: {spec.name} ({spec.n_modes} modes, n={spec.n}, m={spec.m}, p={spec.p}, ng={spec.ng}, "
           f"Ts={spec.sampling_time:g} s)", file=out)
     print(report.text(), file=out)
-    design = synthesize(spec, opts, report=report)
+    with _PhaseTicker() as ticker:
+        design = synthesize(spec, opts, report=report, progress=ticker)
     design.save(output, overwrite=args.force)
+    print(f"loop certified by the structured common Lyapunov certificate, rate "
+          f"{design.certificates['rate_loop']:.6f}", file=out)
     print(f"design written to {output} (regulator order {design.nr})", file=out)
     return EXIT_OK
 
@@ -77,7 +125,9 @@ def cmd_verify(args, out):
     from regulator_fmu.verify import verify
 
     spec, design = _load_verify_inputs(args.files)
-    result = verify(spec, design, depth=args.depth)
+    with _PhaseTicker() as ticker:
+        result = verify(spec, design, depth=args.depth, max_seconds=args.jsr_seconds, force=args.force_size,
+                        progress=ticker)
     if args.json:
         print(json.dumps(result.to_dict()), file=out)
     else:
@@ -114,6 +164,8 @@ def build_parser():
     p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
     p.add_argument("-o", "--output", default="design.json", help="design file to write (default design.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing design file")
+    p.add_argument("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
     _add_synthesis_options(p)
     p.set_defaults(func=cmd_synthesize)
 
@@ -122,7 +174,12 @@ def build_parser():
                    help="optional spec file, then the design file (spec default: the one inside the design, "
                         "else the built-in example)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--depth", type=int, default=None, help="longest product length for the JSR lower bound")
+    p.add_argument("--depth", type=int, default=None,
+                   help="longest product length for the JSR lower bound (a positive integer)")
+    p.add_argument("--jsr-seconds", type=float, default=30.0, metavar="S",
+                   help="time budget of the JSR lower-bound search (default 30; the output says how far it got)")
+    p.add_argument("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
     p.set_defaults(func=cmd_verify)
 
     p = sub.add_parser("reproduce", help="the paper's experiment end to end on the built-in example (or a spec)")

@@ -17,11 +17,13 @@ from .solvability import (
     solve_regulator_equations,
 )
 from .synthesis import SynthesisOptions, synthesize
+from . import sdp
 from .verify import (Verification, closed_loop_matrices, find_common_lyapunov, find_switched_lyapunov,
                      jsr_lower_bound, structured_certificate, verify)
 
 __all__ = [
     "subspaces",
+    "sdp",
     "lyapunov_rate",
     "common_lyapunov_margins",
     "Design",

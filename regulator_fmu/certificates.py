@@ -108,6 +108,7 @@ class CertificateCheck:
 
 
 def _condition(Ps):
+    """Largest condition number of the symmetric parts of ``Ps`` (``inf`` if one is not positive definite)."""
     worst = 1.0
     for P in Ps:
         w = np.linalg.eigvalsh(0.5 * (P + P.T))
@@ -118,8 +119,8 @@ def _condition(Ps):
 
 
 def _verdict(rate, cond, what):
-    if not np.isfinite(rate):
-        return CertificateCheck(False, rate, cond, f"{what} is not positive definite")
+    if not np.isfinite(cond):
+        return CertificateCheck(False, float("inf"), cond, f"{what} is not positive definite")
     if cond > COND_MAX:
         return CertificateCheck(False, rate, cond, f"{what} has condition number {cond:.1e} > {COND_MAX:.0e}: "
                                                    "its eigenvalue check is not trustworthy")
@@ -132,11 +133,20 @@ def _verdict(rate, cond, what):
 
 def check_certificate(P, As):
     """Apply the tolerance policy to a common quadratic Lyapunov matrix ``P`` for ``As``."""
-    rate = lyapunov_rate(P, As)
-    return _verdict(rate, _condition([P]) if np.isfinite(rate) else float("inf"), "the Lyapunov matrix")
+    P = 0.5 * (P + P.T)
+    cond = _condition([P])
+    if not np.isfinite(cond):
+        return _verdict(float("inf"), cond, "the Lyapunov matrix")
+    rate = max((_rate_pair(P, P, A) for A in As), default=0.0) if P.shape[0] else 0.0
+    return _verdict(rate, cond, "the Lyapunov matrix")
 
 
 def check_switched_certificate(Ps, As):
     """Apply the tolerance policy to switched Lyapunov matrices ``P_i`` (one per mode of ``As``)."""
-    rate = switched_lyapunov_rate(Ps, As)
-    return _verdict(rate, _condition(Ps) if np.isfinite(rate) else float("inf"), "a Lyapunov matrix")
+    Ps = [0.5 * (P + P.T) for P in Ps]
+    cond = _condition(Ps)
+    if not np.isfinite(cond):
+        return _verdict(float("inf"), cond, "a Lyapunov matrix")
+    rate = max((_rate_pair(Ps[i], Pj, A) for i, A in enumerate(As) for Pj in Ps), default=0.0) \
+        if Ps and Ps[0].shape[0] else 0.0
+    return _verdict(rate, cond, "a Lyapunov matrix")

@@ -211,17 +211,20 @@ class _FeedbackLMI:
         """Return ``(gains, P, rate, status)`` or ``None`` when infeasible or uncertified."""
         # a loose solve first (enough for a strictly feasible W), a tight one if its W is not certified;
         # only the tight solve's infeasibility verdict is believed (the loose one errs on ill-conditioned problems)
+        claims_infeasible = False
         for tight, (reltol, feastol) in enumerate(((1e-3, 1e-4), (1e-7, 1e-8))):
             res = sdp.solve_lmi(self._problem(alpha), reltol=reltol, feastol=feastol)
             if res.X is None:
                 self.last_reason = f"solver: {res.status}"
+                claims_infeasible = claims_infeasible or res.status == "primal infeasible"
                 if tight and res.status == "primal infeasible":
                     return None
                 continue
             got = self._accept(res.X[0], alpha, res.status)
             if got is not None:
                 return got
-        if self.n <= CLARABEL_MAX_ORDER:
+        # a second opinion only when CVXOPT neither certified a point nor claimed infeasibility
+        if self.n <= CLARABEL_MAX_ORDER and not claims_infeasible:
             W, status = self._clarabel(alpha)
             if W is not None:
                 return self._accept(W, alpha, status)

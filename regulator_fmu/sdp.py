@@ -32,7 +32,9 @@ eigenvalues (:mod:`regulator_fmu.certificates`).
 import os
 from dataclasses import dataclass
 
+import cvxopt
 import numpy as np
+from cvxopt import solvers
 from scipy.linalg import cho_factor, cho_solve
 
 from plant_fmu.exceptions import LMISizeError
@@ -102,6 +104,13 @@ def available_memory():
         return 1 << 62
 
 
+def _fmt_bytes(b):
+    for unit, size in (("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
+        if b >= size:
+            return f"{b / size:.1f} {unit}"
+    return f"{b} B"
+
+
 def check_size(what, dims, cone_orders, force=False, fraction=0.8):
     """Raise :class:`LMISizeError` when the LMI would need more than ``fraction`` of the free memory."""
     need = memory_estimate(dims, cone_orders)
@@ -110,8 +119,8 @@ def check_size(what, dims, cone_orders, force=False, fraction=0.8):
         nsym = sum(d * (d + 1) // 2 for d in dims)
         raise LMISizeError(
             f"{what}: the LMI has {nsym} unknowns and {len(cone_orders)} blocks up to order "
-            f"{max(cone_orders, default=0)}; it needs about {need / 2**30:.1f} GiB, more than "
-            f"{fraction:.0%} of the {have / 2**30:.1f} GiB available (force=True / --force-size tries anyway)")
+            f"{max(cone_orders, default=0)}; it needs about {_fmt_bytes(need)}, more than "
+            f"{fraction:.0%} of the {_fmt_bytes(have)} available (force=True / --force-size tries anyway)")
     return need
 
 
@@ -272,9 +281,6 @@ def solve_lmi(problem, max_iter=60, reltol=1e-6, feastol=1e-7):
         ``X`` is ``None`` when CVXOPT proves infeasibility or fails; otherwise
         the last iterate (to be checked by eigenvalues by the caller).
     """
-    import cvxopt
-    from cvxopt import solvers
-
     s = _Structured(problem)
     dims = {"l": 0, "q": [], "s": list(s.orders)}
     calls = [0]

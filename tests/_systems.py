@@ -122,3 +122,17 @@ def unstabilizable_plant(seed=0):
     B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     C = np.array([[1.0, 1.0, 1.0]])
     return _complete(As, [B, B], C, Ag, Eg0, rng)
+
+
+def near_boundary_spec(lam, seed=0):
+    """A solvable-looking system with one extra plant state of eigenvalue ``lam``, reached by no input
+    and seen by no output: the best decay rate of both the state feedback and the observer is ``lam``
+    (the extra state decouples), so ``lam`` close to one puts synthesis on the boundary of the
+    tolerance policy."""
+    rng = np.random.default_rng(seed)
+    Ag, Eg0 = ramp_exosystem(1)
+    As, Bs, C = _modes(4, 2, 1, 2, rng)
+    As = [np.block([[A, np.zeros((4, 1))], [np.zeros((1, 4)), lam * np.ones((1, 1))]]) for A in As]
+    Bs = [np.vstack([B, np.zeros((1, 2))]) for B in Bs]
+    C = np.hstack([C, np.zeros((1, 1))])
+    return _complete(As, Bs, C, Ag, Eg0, rng, name=f"boundary_{lam}")
