@@ -212,8 +212,8 @@ class _FeedbackLMI:
         # a loose solve first (enough for a strictly feasible W), a tight one if its W is not certified;
         # only the tight solve's infeasibility verdict is believed (the loose one errs on ill-conditioned problems)
         claims_infeasible = False
-        for tight, (reltol, feastol) in enumerate(((1e-3, 1e-4), (1e-7, 1e-8))):
-            res = sdp.solve_lmi(self._problem(alpha), reltol=reltol, feastol=feastol)
+        for tight, (reltol, feastol, iters) in enumerate(((1e-3, 1e-4, 60), (1e-7, 1e-8, 30))):
+            res = sdp.solve_lmi(self._problem(alpha), max_iter=iters, reltol=reltol, feastol=feastol)
             if res.X is None:
                 self.last_reason = f"solver: {res.status}"
                 claims_infeasible = claims_infeasible or res.status == "primal infeasible"
@@ -259,14 +259,17 @@ def _shrink(A, B, F, P, alpha, safety=0.98):
 
 def _best_alpha(lmi, lo, hi=ALPHA_MAX, tol=5e-3):
     """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
-    if lmi.solve(hi) is None:
+    got = lmi.solve(hi)
+    if got is None:
         return None
+    hi = min(hi, max(got[2], lo))  # the certified rate is reachable too
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        if lmi.solve(mid) is None:
+        got = lmi.solve(mid)
+        if got is None:
             lo = mid
         else:
-            hi = mid
+            hi = min(mid, max(got[2], lo))
     return hi
 
 

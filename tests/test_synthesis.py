@@ -8,8 +8,8 @@ import pytest
 from _systems import (different_steady_states, fewer_inputs_than_outputs, random_solvable_spec,
                       undetectable_exosystem, unstabilizable_plant)
 from cosim import simulate_closed_loop
-from plant_fmu import DesignError, NotSolvableError
-from regulator_fmu import (DecayRateWarning, SynthesisOptions, design_from_dict, load_design, synthesize,
+from plant_fmu import DesignError, NotSolvableError, SpecError
+from regulator_fmu import (DecayRateWarning, LMIOptions, SynthesisOptions, design_from_dict, load_design, synthesize,
                            verify)
 
 CASES = [(4, 2, 1, 2, "ramp"), (6, 3, 2, 3, "osc"), (8, 3, 2, 4, "ramp"), (5, 2, 2, 2, "osc")]
@@ -64,8 +64,13 @@ def test_unreachable_decay_rate_falls_back(example_spec):
 
 
 def test_bad_options_are_reported(example_spec):
-    with pytest.raises(ValueError, match="decay rate alpha must lie in"):
+    with pytest.raises(SpecError, match="feedback option: decay rate alpha must lie in"):
         synthesize(example_spec, SynthesisOptions(feedback_alpha=1.5))
+    with pytest.raises(SpecError, match="gain_objective must be"):
+        LMIOptions(gain_objective="fast")
+    with pytest.raises(SpecError, match="eps must be positive"):
+        LMIOptions(eps=0.0)
+    assert issubclass(SpecError, ValueError)
 
 
 def test_design_file_round_trip(tmp_path, example_spec, example_design):
@@ -106,8 +111,12 @@ def test_design_validation_messages(example_design):
 
 def test_design_must_fit_spec(example_spec, example_design):
     other = random_solvable_spec(4, 2, 1, 2, seed=0)
-    with pytest.raises(DesignError, match="the design has 2 modes|columns; expected 1"):
+    # same number of modes (2), but p = 1 instead of 2: M_1 has the wrong number of columns
+    with pytest.raises(DesignError, match=r"^matrix M of mode 1 has 2 columns; expected 1 \(error components"):
         verify(other, example_design)
+    three = random_solvable_spec(6, 3, 2, 3, seed=0)
+    with pytest.raises(DesignError, match="the design has 2 modes"):
+        verify(three, example_design)
     wrong_ts = dataclasses.replace(example_design, sampling_time=0.2)
     with pytest.raises(DesignError, match="sampling time"):
         verify(example_spec, wrong_ts)

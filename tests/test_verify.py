@@ -36,7 +36,9 @@ def test_unstable_regulator_is_rejected_with_witness(example_spec, example_desig
     v = verify(example_spec, bad)
     assert not v.certified and not v.stable_certified and v.jsr_upper is None
     assert v.jsr_lower == pytest.approx(1.1, rel=1e-12) and v.jsr_lower >= 1
-    assert len(v.witness) >= 1
+    # every word has rho^(1/k) = 1.1 (the regulator block is 1.1 I): the first, shortest word is the witness
+    assert v.witness == (1,)
+    assert "JSR lower bound 1.100000" in v.reason and v.certificate_kind == "none"
 
 
 def test_switching_instability_is_found(example_spec, example_design):
