@@ -73,3 +73,32 @@ def test_not_solvable_exit_code(tmp_path):
 def test_missing_design(tmp_path):
     r = run("verify", tmp_path / "nope.json")
     assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("depth", ["0", "-3"])
+def test_verify_rejects_bad_depth(design_file, depth):
+    r = run("verify", design_file, "--depth", depth)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip() == f"swreg: error: the JSR depth must be a positive integer; got {depth}"
+
+
+def test_verify_depth_is_time_bounded(design_file):
+    r = run("verify", design_file, "--depth", "40", "--jsr-seconds", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert "of the requested 40: the time budget ran out" in r.stdout
+
+
+@pytest.mark.parametrize("lam,code", [(0.99999, 0), (1 - 1e-7, 1)])
+def test_synthesize_and_verify_agree_near_the_boundary(tmp_path, lam, code):
+    from _systems import near_boundary_spec
+
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(near_boundary_spec(lam).to_dict()))
+    r = run("synthesize", spec, "-o", tmp_path / "d.json")
+    assert r.returncode == code, r.stderr
+    if code:
+        assert "rates within 1e-06 of 1 are not certified" in r.stderr and not (tmp_path / "d.json").exists()
+        return
+    assert "loop certified" in r.stdout
+    v = run("verify", spec, tmp_path / "d.json")
+    assert v.returncode == 0 and v.stdout.startswith("CERTIFIED"), v.stdout
