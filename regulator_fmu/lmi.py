@@ -75,6 +75,11 @@ class LMIOptions:
     force : bool
         Solve even when the LMI looks too large for the free memory (otherwise
         :class:`~plant_fmu.exceptions.LMISizeError`).
+    balance : bool
+        Solve the output-injection LMI in balanced coordinates
+        ``x~ = D^-1 x`` (``D`` diagonal, powers of 2, from
+        ``scipy.linalg.matrix_balance``) and map ``G`` and ``S`` back exactly;
+        the exosystem states of the extended system are often on another scale.
 
     Raises
     ------
@@ -87,6 +92,7 @@ class LMIOptions:
     gain_objective: str = "min_gain"
     fallback: bool = True
     force: bool = False
+    balance: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha < 1.0):
@@ -328,12 +334,22 @@ def state_feedback_gains(As, Bs, options=None, what="state feedback"):
     return _solve_with_fallback(_FeedbackLMI(As, Bs, options, what), options, what)
 
 
+def _balancing(As):
+    """Diagonal scaling (powers of 2) that balances ``sum |A_i|`` (``scipy.linalg.matrix_balance``)."""
+    from scipy.linalg import matrix_balance
+
+    _, (scale, _) = matrix_balance(sum(np.abs(A) for A in As), permute=False, separate=True)
+    return scale
+
+
 def output_injection_gains(As, Es, options=None, what="output injection"):
     """Mode-dependent output injections ``G_i`` with a common Lyapunov matrix.
 
     Solved as the dual state-feedback LMI on ``(A_i^T, E_i^T)``:
     ``G_i = F_i^T`` and ``S = W`` make
-    ``(A_i + G_i E_i)^T S (A_i + G_i E_i) <= rate^2 S``.
+    ``(A_i + G_i E_i)^T S (A_i + G_i E_i) <= rate^2 S``; with
+    ``options.balance`` in balanced coordinates, mapped back.  The returned
+    ``S`` is checked in the given coordinates.
 
     Returns
     -------
@@ -341,11 +357,17 @@ def output_injection_gains(As, Es, options=None, what="output injection"):
         ``gains[i]`` is ``G_i``; ``lyapunov`` is ``S``.
     """
     options = LMIOptions() if options is None else options
-    dual = _FeedbackLMI([A.T for A in As], [E.T for E in Es], options, what)
+    As = [np.asarray(A, float) for A in As]
+    Es = [np.asarray(E, float) for E in Es]
+    D = _balancing(As) if options.balance else np.ones(As[0].shape[0])
+    # in x~ = D^-1 x: A~ = D^-1 A D, E~ = E D; G = D G~, S = D^-1 S~ D^-1 (powers of 2: exact)
+    At = [A / D[:, None] * D[None, :] for A in As]
+    Et = [E * D[None, :] for E in Es]
+    dual = _FeedbackLMI([A.T for A in At], [E.T for E in Et], options, what)
     res = _solve_with_fallback(dual, options, what)
-    Gs = tuple(F.T for F in res.gains)
+    Gs = tuple(D[:, None] * F.T for F in res.gains)
     S = np.linalg.inv(res.lyapunov)
-    S = 0.5 * (S + S.T)
+    S = 0.5 * (S + S.T) / D[:, None] / D[None, :]
     check = check_certificate(S, [A + G @ E for A, G, E in zip(As, Gs, Es)])
     if not check.ok:
         raise SolverError(f"{what}: the observer's Lyapunov matrix S = W^-1 is not certified: {check.reason}")
