@@ -13,7 +13,7 @@ from regulator_fmu import (DecayRateWarning, Design, SynthesisOptions, check_sol
                            find_switched_lyapunov, jsr_lower_bound, sdp, synthesize, verify)
 from regulator_fmu.certificates import (COND_MAX, RATE_MARGIN, check_certificate, check_switched_certificate,
                                         switched_lyapunov_rate)
-from regulator_fmu.verify import _is_lyndon
+from regulator_fmu.verify import _balance, _is_lyndon
 
 # a pair stable under arbitrary switching with no common quadratic Lyapunov function
 # (found by search; Clarabel confirms the common LMI infeasible even at rate 1 below)
@@ -76,9 +76,13 @@ def test_badly_conditioned_common_certificate_found_by_balancing():
     assert 0.9 <= rate <= 0.91  # JSR = 0.9 (triangular), so no rate below 0.9 can be certified
     w = np.linalg.eigvalsh(P)
     assert w[0] > 0 and w[-1] / w[0] > 1e8  # the certificate is badly conditioned in these coordinates
-    # the check was made in balanced coordinates D^-1 A D with D powers of 2: the same certificate, exactly
-    D = np.sqrt(np.diag(P)) / np.sqrt(np.diag(P))[0]
-    assert np.all(np.isfinite(D))
+    # the check was made in balanced coordinates D^-1 A D (D powers of 2): P~ = D P D is well conditioned
+    # and certifies the balanced pair with the same rate
+    D = _balance(As)
+    assert set(np.log2(D)) <= set(range(-20, 21))
+    Pt = P * D[:, None] * D[None, :]
+    chk = check_certificate(Pt, [A / D[:, None] * D[None, :] for A in As])
+    assert chk.ok and chk.condition < 1e8 and chk.rate == pytest.approx(rate, rel=1e-9)
 
 
 def test_verify_reports_the_certificate_kinds(example_spec):
