@@ -145,6 +145,7 @@ class _Structured:
             self.c[self.offsets[v]:self.offsets[v + 1]] = (rows == cols) / d
         self.tril = {d: np.tril_indices(d) for d in set(self.dims)}
         self._gather = {}
+        self._lower = {}
 
     # --- coordinates: x holds the lower triangles (unscaled) of the X_v -------------------------------------
     def mats(self, x):
@@ -170,11 +171,13 @@ class _Structured:
             k += r * r
         return out
 
-    @staticmethod
-    def sym_lower(Z):
+    def sym_lower(self, Z):
         """The symmetric matrix of CVXOPT's unpacked 'L' storage (only the lower triangle counts)."""
-        L = np.tril(Z)
-        return L + np.tril(L, -1).T
+        r = Z.shape[0]
+        mask = self._lower.get(r)
+        if mask is None:
+            mask = self._lower[r] = np.tri(r, dtype=bool)
+        return np.where(mask, Z, Z.T)
 
     def apply(self, Xs):
         """``F_k(X)`` for every cone, as a list of symmetric matrices."""
