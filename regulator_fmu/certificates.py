@@ -126,7 +126,7 @@ def _verdict(rate, cond, what):
                                                    "its eigenvalue check is not trustworthy")
     if rate > 1.0 - RATE_MARGIN:
         return CertificateCheck(False, rate, cond, f"certified rate {rate:.7f} is not below 1 - {RATE_MARGIN:g}"
-                                                   + (" (the loop is unstable)" if rate > 1 else
+                                                   + (" (above 1: no contraction is certified)" if rate > 1 else
                                                       " (within the margin of 1: not certified)"))
     return CertificateCheck(True, rate, cond)
 

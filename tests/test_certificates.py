@@ -36,7 +36,7 @@ def test_policy_rate_margin_analytic():
     assert not near.ok and "within the margin of 1" in near.reason
     assert near.rate == pytest.approx(1.0 - RATE_MARGIN / 10, abs=1e-12)
     unstable = check_certificate(P, [np.diag([0.5, 1.2])])
-    assert not unstable.ok and "unstable" in unstable.reason
+    assert not unstable.ok and "above 1: no contraction is certified" in unstable.reason
 
 
 def test_policy_condition_number():
