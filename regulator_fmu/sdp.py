@@ -62,6 +62,7 @@ class LMIProblem:
 
     @property
     def n_unknowns(self):
+        """Number of scalar unknowns (the lower triangles of the variables)."""
         return sum(d * (d + 1) // 2 for d in self.dims)
 
 
@@ -127,7 +128,7 @@ def check_size(what, dims, cone_orders, force=False, fraction=0.8):
 
 
 class _Structured:
-    """CVXOPT data and callbacks for one :class:`LMIProblem` (``bound`` I is the normalisation)."""
+    """CVXOPT data and callbacks for one :class:`LMIProblem` (cones ``X_v >= I`` first, then the constraints)."""
 
     def __init__(self, problem):
         self.dims = tuple(int(d) for d in problem.dims)
