@@ -157,6 +157,7 @@ class _FeedbackLMI:
             self.blocks.append((Nb.T @ A, Nb.T))
         sdp.check_size(what, (n,), [U.shape[0] for U, _ in self.blocks], force=options.force)
         self.last_reason = ""
+        self.feasible = None  # (alpha, W, status) of the smallest rate certified so far
 
     def _problem(self, alpha):
         cons = tuple((sdp.Term(0, 1.0, U), sdp.Term(0, -float(alpha) ** 2, V)) for U, V in self.blocks)
@@ -188,6 +189,8 @@ class _FeedbackLMI:
         check = check_certificate(P, closed)
         # the shared tolerance policy, and the rate asked for (small slack for solver accuracy)
         if check.ok and check.rate <= alpha * (1.0 + 1e-4) + 1e-6:
+            if self.feasible is None or alpha < self.feasible[0]:
+                self.feasible = (alpha, W, status)
             return Fs, P, check.rate, status
         self.last_reason = check.reason or f"certified rate {check.rate:.6f} above the requested {alpha:.6f}"
         return None
@@ -212,6 +215,12 @@ class _FeedbackLMI:
         if prob.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED) or W.value is None:
             return None, prob.status
         return W.value, prob.status
+
+    def reuse(self, alpha):
+        """Gains for rate ``alpha`` from the ``W`` certified at a smaller rate (feasible for every larger one)."""
+        if self.feasible is None or self.feasible[0] > alpha:
+            return None
+        return self._accept(self.feasible[1], alpha, self.feasible[2])
 
     def solve(self, alpha):
         """Return ``(gains, P, rate, status)`` or ``None`` when infeasible or uncertified."""
@@ -294,7 +303,7 @@ def _solve_with_fallback(lmi, options, what):
                 f"(rates within {RATE_MARGIN:g} of 1 are not certified; last check: {lmi.last_reason})"
             )
         alpha_used = min(best + 0.1 * (1.0 - best), ALPHA_MAX)
-        res = lmi.solve(alpha_used)
+        res = lmi.reuse(alpha_used) or lmi.solve(alpha_used)
         if res is None:
             alpha_used = min(best + 0.5 * (1 - best), ALPHA_MAX)
             res = lmi.solve(alpha_used)
