@@ -81,19 +81,25 @@ def _add_synthesis_options(p):
 
 
 def cmd_synthesize(args, out):
+    import dataclasses
+
     from plant_fmu.files import check_target
     from regulator_fmu.solvability import check_solvability
     from regulator_fmu.synthesis import synthesize
 
     spec = load_spec(args.spec)
     output = check_target(args.output, args.force)
-    opts = _synthesis_options(args)
-    report = check_solvability(spec, opts.lmi("feedback"), opts.lmi("observer"))
+    opts = dataclasses.replace(_synthesis_options(args), force=args.force_size)
+    with TerminalProgress() as progress:
+        report = check_solvability(spec, opts.lmi("feedback"), opts.lmi("observer"), progress=progress)
     print(f"spec: {spec.name} ({spec.n_modes} modes, n={spec.n}, m={spec.m}, p={spec.p}, ng={spec.ng}, "
           f"Ts={spec.sampling_time:g} s)", file=out)
     print(report.text(), file=out)
-    design = synthesize(spec, opts, report=report)
+    with TerminalProgress() as progress:
+        design = synthesize(spec, opts, report=report, progress=progress)
     design.save(output, overwrite=args.force)
+    print(f"loop certified by the structured common Lyapunov certificate, rate "
+          f"{design.certificates['rate_loop']:.6f}", file=out)
     print(f"design written to {output} (regulator order {design.nr})", file=out)
     return EXIT_OK
 
@@ -118,7 +124,9 @@ def cmd_verify(args, out):
     from regulator_fmu.verify import verify
 
     spec, design = _load_verify_inputs(args.files)
-    result = verify(spec, design, depth=args.depth)
+    with TerminalProgress() as progress:
+        result = verify(spec, design, depth=args.depth, max_seconds=args.jsr_seconds, force=args.force_size,
+                        progress=progress)
     if args.json:
         print(json.dumps(result.to_dict()), file=out)
     else:
@@ -186,6 +194,8 @@ def build_parser():
     p.add_argument("-o", "--out", dest="output", default="design.json", metavar="DESIGN.json",
                    help="design file to write (default design.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing design file")
+    p.add_argument("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
     _add_synthesis_options(p)
     p.set_defaults(func=cmd_synthesize)
 
@@ -195,7 +205,12 @@ def build_parser():
                    help="optional spec file, then the design file (spec default: the one inside the design, "
                         "else the built-in example)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--depth", type=int, default=None, help="longest product length for the JSR lower bound")
+    p.add_argument("--depth", type=int, default=None,
+                   help="longest product length for the JSR lower bound (a positive integer)")
+    p.add_argument("--jsr-seconds", type=float, default=30.0, metavar="S",
+                   help="time budget of the JSR lower-bound search (default 30; the output says how far it got)")
+    p.add_argument("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
     p.set_defaults(func=cmd_verify)
 
     p = _command(sub, "reproduce", "the paper's experiment end to end on the built-in example (or a spec)",

@@ -15,6 +15,7 @@ __all__ = [
     "DesignError",
     "NotSolvableError",
     "SolverError",
+    "LMISizeError",
     "FMUError",
     "SimulationError",
     "OutputError",
@@ -56,6 +57,10 @@ class NotSolvableError(SwregError, ValueError):
 
 class SolverError(SwregError, ValueError):
     """A convex solver did not return a result that passed the independent check."""
+
+
+class LMISizeError(SwregError, ValueError):
+    """An LMI is too large for the memory of this machine (``force=True`` tries anyway)."""
 
 
 class FMUError(SwregError, ValueError):

@@ -13,6 +13,7 @@ import types
 
 _EXPORTS = {
     "subspaces": None,
+    "sdp": None,
     "lyapunov_rate": "certificates",
     "common_lyapunov_margins": "certificates",
     "Design": "design",
@@ -33,6 +34,8 @@ _EXPORTS = {
     "Verification": "verify",
     "closed_loop_matrices": "verify",
     "find_common_lyapunov": "verify",
+    "find_switched_lyapunov": "verify",
+    "structured_certificate": "verify",
     "jsr_lower_bound": "verify",
     "verify": "verify",
 }
