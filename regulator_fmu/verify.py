@@ -37,7 +37,7 @@ from plant_fmu.exceptions import SpecError
 from . import sdp
 from . import subspaces as sp
 from ._runtime import Progress, blas_threads
-from .certificates import (CertificateCheck, check_certificate, check_switched_certificate,
+from .certificates import (check_certificate, check_switched_certificate,
                            common_lyapunov_margins)
 
 __all__ = ["Verification", "verify", "closed_loop_matrices", "jsr_lower_bound", "find_common_lyapunov",

@@ -1,6 +1,5 @@
 """Tolerance policy, both certificate kinds, coordinate-robust search, JSR search and engine hooks."""
 
-import warnings
 
 import cvxpy as cp
 import numpy as np
