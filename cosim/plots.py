@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_error", "switching_instants"]
+__all__ = ["plot_error", "switching_instants", "plot_envelope"]
 
 
 def switching_instants(results):
@@ -44,6 +44,54 @@ def plot_error(results, path, title="Regulated error e = r - y"):
         axl.set_xlabel("time t [s]")
         axl.set_ylabel("|e(t)| (log scale)")
         axl.legend(loc="upper right")
+        fig.tight_layout()
+        path = Path(path)
+        fig.savefig(path)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_envelope(campaign, path, sampling_time):
+    """Percentile bands of ``max_j |e_j|`` over time, the worst run drawn over them, and its σ strip; save as PNG.
+
+    ``campaign`` is a :class:`cosim.campaign.CampaignResult`.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    env = campaign.envelope
+    t = np.asarray(env["time_s"])
+    bands = {q: np.asarray(v) for q, v in env["bands"].items()}
+    fig, (ax, axs) = plt.subplots(2, 1, figsize=(8, 6), dpi=120, sharex=True, gridspec_kw={"height_ratios": [5, 1]})
+    try:
+        floor = 1e-18
+        pairs = [("50", "90", "0.55"), ("90", "99", "0.7"), ("99", "99.9", "0.82"), ("99.9", "100", "0.92")]
+        for lo, hi, shade in reversed(pairs):
+            ax.fill_between(t, np.maximum(bands[lo], floor), np.maximum(bands[hi], floor), step="post",
+                            color=shade, label=f"p{lo}–{'max' if hi == '100' else 'p' + hi}", linewidth=0)
+        ax.step(t, np.maximum(bands["50"], floor), where="post", color="0.3", linewidth=1.0, label="median")
+        worst = campaign.worst_runs[0] if campaign.worst_runs else None
+        if worst is not None:
+            tr = np.abs(campaign.worst_error_traces[0]).max(axis=1)
+            tk = np.arange(tr.shape[0]) * sampling_time
+            ax.step(tk, np.where(tr > 0, tr, np.nan), where="post", color="tab:red", linewidth=1.4,
+                    label=f"worst run {worst['run']} (peak {worst['peak_abs_error']:.3g})")
+            sg = np.asarray(worst["sigma"])
+            axs.step(tk, sg, where="post", color="tab:red", linewidth=1.2)
+            axs.set_yticks(sorted(set(sg.tolist())))
+        ax.set_yscale("log")
+        ax.set_ylabel("max_j |e_j(t)|")
+        c = campaign.config
+        ax.set_title(f"{c['spec']}: {c['runs']} runs, signal {c['signal']['text']}, seed {c['seed']}"
+                     + (f" (window {env['window']} samples)" if env["window"] > 1 else ""))
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+        axs.set_ylabel("σ (worst)")
+        axs.set_xlabel("time t [s]")
+        axs.grid(True, alpha=0.3)
         fig.tight_layout()
         path = Path(path)
         fig.savefig(path)
