@@ -193,7 +193,7 @@ def _connect(scheduler, timeout):
     from dask.distributed import Client
 
     try:
-        return Client(scheduler, timeout=timeout, set_as_default=False)
+        return Client(scheduler, timeout=timeout)
     except (OSError, TimeoutError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise SimulationError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s ({first})") from None
@@ -214,7 +214,7 @@ def _execute(job, chunks, on_result, workers=None, scheduler=None, client=None, 
         if client is None and scheduler is None:
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
                                    dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster, set_as_default=False)
+            client = Client(cluster)
         elif client is None:
             client = _connect(scheduler, SCHEDULER_TIMEOUT_S)
         job_f = client.scatter(job, broadcast=True)

@@ -105,6 +105,56 @@ def _simulate_libcosim(args, sigma):
         return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
 
 
+# --- swreg campaign (issue 9): parser block and command, kept together -------------------------------------------
+def _add_campaign_parser(sub):
+    p = sub.add_parser("campaign", help="robustness campaign: many random switching scenarios, batched (Dask optional)")
+    p.add_argument("files", nargs="+", metavar="[SPEC] DESIGN",
+                   help="optional spec file, then the design file (spec default: the one inside the design, "
+                        "else the built-in example)")
+    p.add_argument("--runs", type=int, required=True, metavar="R", help="number of scenarios")
+    p.add_argument("--samples", type=int, required=True, metavar="K", help="samples per scenario")
+    p.add_argument("--signal", default="iid", metavar="iid|dwell:D|markov:P|witness",
+                   help="switching-signal family (default iid; see the README)")
+    p.add_argument("--x0-scale", type=float, default=1.0, metavar="S",
+                   help="initial states uniform in nominal ± S, every component (default 1; 0: fixed)")
+    _add_state_options(p, regulator=True)
+    p.add_argument("--tol", type=float, default=1e-3, help="settling tolerance on max_j |e_j| (default 1e-3)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="root seed (default 0)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N", help="start a Dask LocalCluster of N workers")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing Dask scheduler")
+    p.add_argument("--chunk-runs", type=int, default=None, metavar="R", help="runs per task (does not change results)")
+    p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to report and replay (default 3)")
+    p.add_argument("--no-replay", action="store_true", help="do not co-simulate the worst runs with the FMUs")
+    p.add_argument("--search", type=int, default=20, metavar="ITER",
+                   help="moves of the worst-case search (default 20; 0: no search)")
+    p.add_argument("--out", default="campaign-out", metavar="DIR", help="output folder (default campaign-out)")
+    p.add_argument("--force", action="store_true", help="replace the campaign files in an existing folder")
+    p.set_defaults(func=cmd_campaign)
+
+
+def cmd_campaign(args, out):
+    from .campaign import run_campaign
+
+    spec, design = _load_verify_inputs(args.files)
+    bar = None
+    if sys.stderr.isatty():
+        def bar(done, total):
+            pct = int(100 * done / total)
+            sys.stderr.write(f"\rcampaign [{'#' * (pct // 4):<25}] {pct:3d}% ({done}/{total} runs)"
+                             + ("\n" if done == total else ""))
+            sys.stderr.flush()
+    result = run_campaign(spec, design, args.runs, args.samples, signal=args.signal, seed=args.seed,
+                          x0_scale=args.x0_scale, x0=args.x0, xg0=args.xg0, xr0=args.xr0, tol=args.tol,
+                          worst=args.worst, replay=not args.no_replay, search_iterations=args.search,
+                          workers=args.workers, scheduler=args.scheduler, chunk_runs=args.chunk_runs,
+                          out=args.out, force=args.force, progress=bar)
+    print(result.text(), file=out)
+    print(f"results in {args.out}/ (campaign.json, runs.parquet, envelope.png)", file=out)
+    return EXIT_OK
+# --- end of swreg campaign ------------------------------------------------------------------------------------------
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
                                      "synthesis, verification, FMU export and co-simulation.")
@@ -158,6 +208,7 @@ def build_parser():
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("doctor", help="print the environment a non-Python FMI host needs for swreg's FMUs")
     p.set_defaults(func=cmd_doctor)
+    _add_campaign_parser(sub)
     return parser
 
 
