@@ -201,8 +201,12 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
     if K <= 0:
         raise SimulationError(f"samples must be positive; got {K}")
     W = loop.step_matrices()
+    # two (B, d + p) buffers [z(k+1) | e(k)], used in turn; rows are gathered from the whole contiguous
+    # previous buffer (gathering from the strided z part, or Z[ix], allocates a large temporary each time, and
+    # under allocator settings such as Dask's MALLOC_TRIM_THRESHOLD_ every one costs page faults)
     bufs = (np.empty((B, d + p)), np.empty((B, d + p)))
-    Z = z0
+    bufs[1][:, :d] = z0
+    gathered, product = np.empty((B, d + p)), np.empty((B, d + p))
     peak = np.zeros((B, p))
     peak_all = np.full(B, -1.0)
     peak_k = np.zeros(B, dtype=np.int64)
@@ -218,7 +222,8 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
         wmax = np.zeros(B)
     for k in range(K):
         s = column(k)
-        S = bufs[k & 1]
+        S, prev = bufs[k & 1], bufs[(k + 1) & 1]
+        Z = prev[:, :d]
         if k:
             np.einsum("ij,ij->i", Z[:, :n], Z[:, :n], out=x2)
             np.maximum(x2_peak, x2, out=x2_peak)
@@ -229,7 +234,9 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
                 np.matmul(Z, W[i], out=S)
             elif cnt:
                 ix = np.flatnonzero(mask)
-                S[ix] = Z[ix] @ W[i]
+                np.take(prev, ix, axis=0, out=gathered[:cnt], mode="clip")  # "raise" would buffer the copy
+                np.matmul(gathered[:cnt, :d], W[i], out=product[:cnt])
+                S[ix] = product[:cnt]
         e = S[:, d:]
         if observe is not None:
             observe(k, e)
@@ -248,7 +255,6 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
             if (k + 1) % envelope_window == 0 or k == K - 1:
                 hist[k // envelope_window] += np.bincount(_envelope_bins(wmax), minlength=ENVELOPE_BINS)
                 wmax[:] = 0.0
-        Z = S[:, :d]
     settle = np.where(last_above == K - 1, -1, last_above + 1)
     return BatchMetrics(peak_abs_error=peak, peak_sample=peak_k, final_abs_error=ae.copy(), settling_sample=settle,
                         x_norm_initial=np.sqrt(np.einsum("ij,ij->i", z0[:, :n], z0[:, :n])),

@@ -22,6 +22,7 @@ simulation, in-process and in every worker.
 """
 
 import hashlib
+import importlib.util
 import json
 import logging
 import math
@@ -199,28 +200,43 @@ def _connect(scheduler, timeout):
         raise SimulationError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s ({first})") from None
 
 
-def _execute(job, chunks, on_result, workers=None, scheduler=None, client=None, processes=True):
-    """Run every chunk and hand each result to ``on_result`` as it completes."""
-    if workers is None and scheduler is None and client is None:
+def _warm_worker():
+    """Import the engine and load the BLAS controller on a worker before the timed work."""
+    from threadpoolctl import ThreadpoolController  # noqa: F401
+
+    from cosim import campaign  # noqa: F401
+
+    return os.getpid()
+
+
+def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
+    """Run every chunk and hand each result to ``on_result`` as it completes.
+
+    Returns the seconds from the first chunk started (after cluster start-up
+    and worker warm-up) to the last result handed over.
+    """
+    if workers is None and client is None:
+        t0 = time.perf_counter()
         for first, count in chunks:
             on_result(_run_chunk(job, first, count))
-        return
+        return time.perf_counter() - t0
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
     own_client = client is None
     futures = []
     try:
-        if client is None and scheduler is None:
+        if client is None:
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
                                    dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
-        elif client is None:
-            client = _connect(scheduler, SCHEDULER_TIMEOUT_S)
+        client.run(_warm_worker)
         job_f = client.scatter(job, broadcast=True)
+        t0 = time.perf_counter()
         futures = [client.submit(_run_chunk, job_f, first, count, pure=False) for first, count in chunks]
         for fut in as_completed(futures):
             on_result(fut.result())
+        return time.perf_counter() - t0
     finally:
         if futures and client is not None:
             try:
@@ -442,6 +458,9 @@ def run_campaign(spec, design, runs, samples, signal="iid", seed=0, x0_scale=1.0
         raise SimulationError("block_runs and chunk_runs must be positive")
     if int(worst) < 1:
         raise SimulationError(f"worst must be at least 1; got {worst!r}")
+    if (workers is not None or scheduler is not None) and importlib.util.find_spec("distributed") is None:
+        raise SimulationError("workers and scheduler need dask.distributed; install it with "
+                              "pip install 'swreg[campaign]' (or run in-process without them)")
     family = parse_signal(signal)
     check_design_for_spec(spec, design)
     p = spec.p
@@ -486,7 +505,16 @@ def _run(spec, design, runs, samples, family, seed, x0_scale, x0, xg0, xr0, tol,
     job = _Job(loop=loop, signal=family, init=box, seed=seed, runs=runs, samples=samples, tol=float(tol),
                block_runs=block_runs, keep_worst=worst, envelope_window=window)
     n_blocks = -(-runs // block_runs)
-    per_chunk = DEFAULT_CHUNK_BLOCKS if chunk_runs is None else max(1, -(-int(chunk_runs) // block_runs))
+    if chunk_runs is None:  # a few chunks per worker balance the load; the result does not depend on it
+        if workers is not None:
+            parallel = int(workers)
+        elif client is not None:
+            parallel = max(1, len(client.scheduler_info().get("workers", {})))
+        else:
+            parallel = 1
+        per_chunk = max(1, min(DEFAULT_CHUNK_BLOCKS, n_blocks // (4 * parallel)))
+    else:
+        per_chunk = max(1, -(-int(chunk_runs) // block_runs))
     chunks = [(b, min(per_chunk, n_blocks - b)) for b in range(0, n_blocks, per_chunk)]
 
     columns = {name: np.empty(runs, dtype=dt) for name, dt in metric_columns(loop.p)}
@@ -505,13 +533,11 @@ def _run(spec, design, runs, samples, family, seed, x0_scale, x0, xg0, xr0, tol,
         if progress is not None:
             progress(done[0], runs)
 
-    t_start = time.perf_counter()
-    if workers is None and scheduler is None and client is None:
+    if workers is None and client is None:
         mode = "in-process"
     else:
         mode = f"dask ({workers} local workers)" if workers is not None else "dask (existing cluster)"
-    _execute(job, chunks, on_result, workers=workers, client=client, processes=processes)
-    seconds = time.perf_counter() - t_start
+    seconds = _execute(job, chunks, on_result, workers=workers, client=client, processes=processes)
 
     # worst runs: by peak, ties by run index, after gathering (independent of completion order)
     rows = np.concatenate([c["rows"] for c in cand])
