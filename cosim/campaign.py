@@ -50,6 +50,7 @@ PERCENTILES = (50.0, 90.0, 99.0, 99.9)
 ENVELOPE_PERCENTILES = (50.0, 90.0, 99.0, 99.9, 100.0)
 CAMPAIGN_FILES = ("campaign.json", "runs.parquet", "envelope.png")
 SCHEDULER_TIMEOUT_S = 10.0
+REPLAY_TOL = 1e-9
 
 
 def metric_columns(p):
@@ -351,7 +352,8 @@ class CampaignResult:
                          f"(from {wc['start_peak_abs_error']:.6g}; {wc['evaluations']} signals evaluated)")
         if self.replay:
             lines.append(f"  FMU replay of {self.replay['runs']} runs: max deviation from the batched numbers "
-                         f"{self.replay['max_deviation']:.2e}")
+                         f"{self.replay['max_deviation']:.2e}"
+                         + ("" if self.replay["within_tolerance"] else f" (ABOVE {self.replay['tolerance']:g})"))
         ex = self.execution
         if ex.get("seconds"):
             lines.append(f"  {ex['samples_per_second']:.3g} closed-loop samples/s ({ex['mode']}, "
@@ -633,8 +635,9 @@ def _replay(spec, design, loop, worst_runs, traces, worst_case):
             peak_dev = abs(float(np.max(np.abs(res.e))) - case["peak_abs_error"])
             details.append({"case": name, "max_abs_error_deviation": dev, "peak_deviation": peak_dev,
                             "cosim_peak_abs_error": float(np.max(np.abs(res.e)))})
-    return {"runs": len(cases), "max_deviation": max(max(d["max_abs_error_deviation"], d["peak_deviation"])
-                                                     for d in details), "cases": details}
+    worst_dev = max(max(d["max_abs_error_deviation"], d["peak_deviation"]) for d in details)
+    return {"runs": len(cases), "max_deviation": worst_dev, "tolerance": REPLAY_TOL,
+            "within_tolerance": bool(worst_dev <= REPLAY_TOL), "cases": details}
 
 
 def write_campaign(result, out, force=False, sampling_time=None):
@@ -648,7 +651,7 @@ def write_campaign(result, out, force=False, sampling_time=None):
     out = prepare_out_dir(out, force)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.swreg-", dir=out.parent))
     try:
-        (staging / "campaign.json").write_text(json.dumps(result.to_dict(), indent=1, allow_nan=False,
+        (staging / "campaign.json").write_text(json.dumps(result.to_dict(), indent=1,
                                                          default=_json_default))
         _write_parquet(result, staging / "runs.parquet")
         from .plots import plot_envelope
