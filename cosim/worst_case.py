@@ -37,6 +37,7 @@ SEGMENT_LENGTHS = (1, 2, 4, 8)
 MAX_BATCH_RUNS = 4096
 POSITIONS_BEFORE_PEAK = 128
 POSITIONS_AFTER_PEAK = 8
+SAMPLE_BUDGET = 3 * 10 ** 8  # closed-loop samples the search may simulate (about a minute on one core)
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,6 +56,8 @@ class WorstCase:
         The best starting signal's value.
     evaluations, iterations : int
         Signals evaluated, ascent moves made.
+    budget_limited : bool
+        The search stopped because the next move would exceed ``SAMPLE_BUDGET`` simulated samples.
     """
 
     peak_abs_error: float
@@ -67,6 +70,7 @@ class WorstCase:
     start_peak_abs_error: float
     evaluations: int
     iterations: int
+    budget_limited: bool = False
 
     def to_dict(self):
         """JSON form."""
@@ -76,7 +80,7 @@ class WorstCase:
                 "peak_output": self.peak_output, "sigma": [int(v) for v in self.sigma], "x0": self.x0.tolist(),
                 "xg0": self.xg0.tolist(), "xr0": self.xr0.tolist(),
                 "start_peak_abs_error": self.start_peak_abs_error, "evaluations": self.evaluations,
-                "iterations": self.iterations}
+                "iterations": self.iterations, "stopped_by_sample_budget": self.budget_limited}
 
     def text(self):
         return (f"worst-case search: peak |e| {self.peak_abs_error:.6g} at sample {self.peak_sample}, output "
@@ -180,10 +184,18 @@ def search_worst_case(loop, samples, box, starts, iterations=20):
     sigma, J, k_peak, j_peak = starts[best].copy(), float(val[best]), int(kb[best]), int(jb[best])
     start_value = J
     moves = 0
+    probes_per_signal = 1 + int(np.count_nonzero(box.scale > 0))
+    spent = evaluations * probes_per_signal * samples
+    budget_limited = False
     while moves < iterations:
         cands = _neighbours(sigma, loop.n_modes, k_peak)
         if len(cands) == 0:
             break
+        cost = len(cands) * probes_per_signal * samples
+        if spent + cost > SAMPLE_BUDGET:
+            budget_limited = True
+            break
+        spent += cost
         v, k, j = evaluate_signals(loop, box, cands)
         evaluations += len(cands)
         i = int(np.lexsort((np.arange(len(cands)), -v))[0])
@@ -204,4 +216,4 @@ def search_worst_case(loop, samples, box, starts, iterations=20):
     x0, xg0, xr0 = loop.split(z)
     return WorstCase(peak_abs_error=float(ae.max()), peak_sample=int(k_real), peak_output=int(j_real) + 1,
                      sigma=sigma, x0=x0.copy(), xg0=xg0.copy(), xr0=xr0.copy(), start_peak_abs_error=start_value,
-                     evaluations=evaluations, iterations=moves)
+                     evaluations=evaluations, iterations=moves, budget_limited=budget_limited)
