@@ -6,9 +6,10 @@ The loop plant + exosystem + regulator has the state ``z = [x; xg; xr]``
     z(k+1) = Φ_i z(k),    e(k) = E_i z(k),    E_i = [-C_i, Eg_i, 0],
 
 with ``u = L_i xr + K_i e`` substituted (see :meth:`ClosedLoop.from_design`).
-At each sample the runs are grouped by their mode and each group is advanced
-by one matrix product with ``[Φ_i^T | E_i^T]`` (``d x (d + p)``), which gives
-``z(k+1)`` and ``e(k)`` together.  Runs never mix: a run's numbers depend only
+At each sample every run is advanced by one matrix product with
+``[Φ_i^T | E_i^T]`` (``d x (d + p)``) of the most frequent mode ``i``, which
+gives ``z(k+1)`` and ``e(k)`` together; the runs in the other modes are
+gathered, advanced with their own mode's matrix and written over their rows.  Runs never mix: a run's numbers depend only
 on its own initial state and modes, and on the group it shares a product with
 (which is fixed by the batch a caller passes in; :mod:`cosim.campaign` keeps
 batches fixed by run index so results do not depend on chunking).
@@ -43,10 +44,14 @@ def envelope_bin_edges():
     return np.ldexp(1.0 + (b % sub) / sub, ENV_EMIN + b // sub)
 
 
-def _envelope_bins(values):
+def _envelope_bins(values, out=None):
     """Histogram bin of each non-negative float64 (exponent and leading mantissa bits of its IEEE pattern)."""
-    b = (np.ascontiguousarray(values, dtype=np.float64).view(np.int64) >> _ENV_SHIFT) - _ENV_OFFSET
-    np.clip(b, 0, ENVELOPE_BINS - 1, out=b)
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    b = np.empty(values.shape, dtype=np.int64) if out is None else out
+    np.right_shift(values.view(np.int64), _ENV_SHIFT, out=b)
+    np.subtract(b, _ENV_OFFSET, out=b)
+    np.maximum(b, 0, out=b)
+    np.minimum(b, ENVELOPE_BINS - 1, out=b)
     return b
 
 
@@ -207,19 +212,22 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
     bufs = (np.empty((B, d + p)), np.empty((B, d + p)))
     bufs[1][:, :d] = z0
     gathered, product = np.empty((B, d + p)), np.empty((B, d + p))
-    peak = np.zeros((B, p))
+    peak = np.zeros((p, B))  # per output in rows: column-wise ops on (B, p) views are slow for small p
     peak_all = np.full(B, -1.0)
     peak_k = np.zeros(B, dtype=np.int64)
     last_above = np.full(B, -1, dtype=np.int64)
     x2 = np.einsum("ij,ij->i", z0[:, :n], z0[:, :n])
     x2_peak = x2.copy()
-    ae = np.empty((B, p))
+    ae = np.empty((p, B))
     mk = np.empty(B)
     mask = np.empty(B, dtype=bool)
+    masks = np.empty((N, B), dtype=bool)
+    counts = np.zeros(N, dtype=np.int64)
     if envelope_window is not None:
         n_win = -(-K // int(envelope_window))
         hist = np.zeros((n_win, ENVELOPE_BINS), dtype=np.int64)
         wmax = np.zeros(B)
+        bins = np.empty(B, dtype=np.int64)
     for k in range(K):
         s = column(k)
         S, prev = bufs[k & 1], bufs[(k + 1) & 1]
@@ -227,24 +235,29 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
         if k:
             np.einsum("ij,ij->i", Z[:, :n], Z[:, :n], out=x2)
             np.maximum(x2_peak, x2, out=x2_peak)
+        # the most frequent mode advances every run in one product; the runs of the other modes are
+        # gathered, advanced and written over their rows (fewer calls and copies than one group per mode)
         for i in range(N):
-            np.equal(s, i + 1, out=mask)
-            cnt = int(np.count_nonzero(mask))
-            if cnt == B:
-                np.matmul(Z, W[i], out=S)
-            elif cnt:
-                ix = np.flatnonzero(mask)
+            np.equal(s, i + 1, out=masks[i])
+            counts[i] = np.count_nonzero(masks[i])
+        big = int(np.argmax(counts))
+        np.matmul(Z, W[big], out=S)
+        for i in range(N):
+            cnt = int(counts[i])
+            if i != big and cnt:
+                ix = np.flatnonzero(masks[i])
                 np.take(prev, ix, axis=0, out=gathered[:cnt], mode="clip")  # "raise" would buffer the copy
                 np.matmul(gathered[:cnt, :d], W[i], out=product[:cnt])
                 S[ix] = product[:cnt]
         e = S[:, d:]
         if observe is not None:
             observe(k, e)
-        np.abs(e, out=ae)
+        for j in range(p):
+            np.abs(e[:, j], out=ae[j])
         np.maximum(peak, ae, out=peak)
-        mk[:] = ae[:, 0]
+        mk[:] = ae[0]
         for j in range(1, p):  # a loop over the few outputs beats a reduction along a short axis
-            np.maximum(mk, ae[:, j], out=mk)
+            np.maximum(mk, ae[j], out=mk)
         np.greater(mk, peak_all, out=mask)
         np.copyto(peak_k, k, where=mask)
         np.maximum(peak_all, mk, out=peak_all)
@@ -253,10 +266,11 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
         if envelope_window is not None:
             np.maximum(wmax, mk, out=wmax)
             if (k + 1) % envelope_window == 0 or k == K - 1:
-                hist[k // envelope_window] += np.bincount(_envelope_bins(wmax), minlength=ENVELOPE_BINS)
+                hist[k // envelope_window] += np.bincount(_envelope_bins(wmax, bins), minlength=ENVELOPE_BINS)
                 wmax[:] = 0.0
     settle = np.where(last_above == K - 1, -1, last_above + 1)
-    return BatchMetrics(peak_abs_error=peak, peak_sample=peak_k, final_abs_error=ae.copy(), settling_sample=settle,
+    return BatchMetrics(peak_abs_error=peak.T.copy(), peak_sample=peak_k, final_abs_error=ae.T.copy(),
+                        settling_sample=settle,
                         x_norm_initial=np.sqrt(np.einsum("ij,ij->i", z0[:, :n], z0[:, :n])),
                         x_norm_peak=np.sqrt(x2_peak), envelope=hist if envelope_window is not None else None)
 

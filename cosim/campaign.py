@@ -228,8 +228,9 @@ def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
     futures = []
     try:
         if client is None:
+            where = {"host": "127.0.0.1"} if processes else {}  # loopback only; in-process workers use inproc://
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, **where)
             client = Client(cluster)
         client.run(_warm_worker)
         job_f = client.scatter(job, broadcast=True)
