@@ -5,7 +5,8 @@ Usage: python benchmarks/bench_campaign.py [--runs 100000 1000000] [--samples 10
 
 Each configuration runs in a fresh Python process (so peak memory is its own); the table gives the median
 over ``--repeat`` runs.  "samples/s" counts the simulation and metrics (the chunks' work, from the first chunk
-submitted to the last result gathered); "wall" adds cluster start-up and the summary.  The worst-case search and
+submitted to the last result gathered); "samples per CPU-s" divides by the CPU time of the chunks' threads
+(what the engine costs, whatever the machine's load); "wall" adds cluster start-up and the summary.  The worst-case search and
 the FMU replay are off (they cost about a second whatever R is).  Peak memory is the largest resident set of the
 process plus its worker processes, sampled every 50 ms; "baseline" is the process before the campaign (imports).
 Prints a markdown table.
@@ -71,7 +72,7 @@ def one(design_path, runs, samples, workers):
     if watcher:
         watcher.join()
         peak[0] = max(peak[0], _rss_tree())
-    print(json.dumps({"seconds": res.execution["seconds"], "wall": wall, "peak_rss": peak[0], "baseline": baseline,
+    print(json.dumps({"seconds": res.execution["seconds"], "cpu": res.execution["cpu_seconds"], "wall": wall, "peak_rss": peak[0], "baseline": baseline,
                       "peak_max": res.summary["peak_abs_error_max"]}))
 
 
@@ -98,8 +99,9 @@ def main():
         print(f"python {sys.version.split()[0]}, numpy {np.__version__}, {os.cpu_count()} cores, load average "
               f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} at start; worked example (d = 20 loop states), "
               f"iid signal, {args.samples} samples per run, median of {args.repeat}\n")
-        print("| runs | mode | samples/s (median) | min..max | wall [s] | peak memory [MB] | baseline [MB] |")
-        print("|---:|---|---:|---:|---:|---:|---:|")
+        print("| runs | mode | samples/s (median) | min..max | samples per CPU-s | wall [s] | peak memory [MB] | "
+              "baseline [MB] |")
+        print("|---:|---|---:|---:|---:|---:|---:|---:|")
         results = {}
         for runs in args.runs:
             for label, workers in CONFIGS:
@@ -116,6 +118,7 @@ def main():
                 results[(runs, label)] = peaks
                 print(f"| {runs:.0e} | {label} | {statistics.median(rates) / 1e6:.2f}·10⁶ | "
                       f"{min(rates) / 1e6:.2f}..{max(rates) / 1e6:.2f}·10⁶ | "
+                      f"{statistics.median(runs * args.samples / g['cpu'] for g in got) / 1e6:.2f}·10⁶ | "
                       f"{statistics.median(g['wall'] for g in got):.2f} | "
                       f"{max(g['peak_rss'] for g in got) / 2 ** 20:.0f} | "
                       f"{statistics.median(g['baseline'] for g in got) / 2 ** 20:.0f} |", flush=True)

@@ -181,14 +181,17 @@ def _one_blas_thread():
 
 def _run_chunk(job, first_block, n_blocks):
     """Run blocks ``first_block .. first_block + n_blocks - 1``; the unit of work of a task."""
+    cpu = time.thread_time()
     with _one_blas_thread():
         parts = [_run_block(job, b) for b in range(first_block, first_block + n_blocks)]
+    cpu = time.thread_time() - cpu
     cols = {k: np.concatenate([c[k] for c, _, _ in parts]) for k in parts[0][0]}
     env = parts[0][1].copy()
     for _, e, _ in parts[1:]:
         env += e
     worst = {k: np.concatenate([w[k] for _, _, w in parts]) for k in parts[0][2]}
-    return {"first_block": first_block, "n_blocks": n_blocks, "columns": cols, "envelope": env, "worst": worst}
+    return {"first_block": first_block, "n_blocks": n_blocks, "columns": cols, "envelope": env, "worst": worst,
+            "cpu_seconds": cpu}
 
 
 def _connect(scheduler, timeout):
@@ -221,6 +224,7 @@ def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
         for first, count in chunks:
             on_result(_run_chunk(job, first, count))
         return time.perf_counter() - t0
+    import dask
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -229,8 +233,10 @@ def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
     try:
         if client is None:
             where = {"host": "127.0.0.1"} if processes else {}  # loopback only; in-process workers use inproc://
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
-                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, **where)
+            # the workers' statistical profiler takes the GIL every 10 ms: about 10% of a chunk here
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
+                                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, **where)
             client = Client(cluster)
         client.run(_warm_worker)
         job_f = client.scatter(job, broadcast=True)
@@ -523,7 +529,7 @@ def _run(spec, design, runs, samples, family, seed, x0_scale, x0, xg0, xr0, tol,
     columns = {name: np.empty(runs, dtype=dt) for name, dt in metric_columns(loop.p)}
     hist = np.zeros((-(-samples // window), ENVELOPE_BINS), dtype=np.int64)
     cand = []
-    done = [0]
+    done, cpu = [0], [0.0]
 
     def on_result(res):
         start = res["first_block"] * block_runs
@@ -532,6 +538,7 @@ def _run(spec, design, runs, samples, family, seed, x0_scale, x0, xg0, xr0, tol,
             columns[name][start:stop] = arr
         hist[...] += res["envelope"]
         cand.append(res["worst"])
+        cpu[0] += res["cpu_seconds"]
         done[0] += stop - start
         if progress is not None:
             progress(done[0], runs)
@@ -585,7 +592,8 @@ def _run(spec, design, runs, samples, family, seed, x0_scale, x0, xg0, xr0, tol,
         worst_case = search_worst_case(loop, samples, box, starts, iterations=search_iterations).to_dict()
     replayed = _replay(spec, design, loop, worst_runs, traces, worst_case) if replay else None
     execution = {"mode": mode, "chunks": len(chunks), "chunk_runs": per_chunk * block_runs, "seconds": seconds,
-                 "samples_per_second": runs * samples / seconds if seconds > 0 else None}
+                 "samples_per_second": runs * samples / seconds if seconds > 0 else None,
+                 "cpu_seconds": cpu[0], "samples_per_cpu_second": runs * samples / cpu[0] if cpu[0] > 0 else None}
     result = CampaignResult(config=config, summary=summary, worst_runs=tuple(worst_runs), columns=columns,
                             envelope=envelope, worst_error_traces=tuple(traces), worst_case=worst_case,
                             replay=replayed, execution=execution)
