@@ -241,14 +241,16 @@ def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
         client.run(_warm_worker)
         job_f = client.scatter(job, broadcast=True)
         t0 = time.perf_counter()
-        futures = [client.submit(_run_chunk, job_f, first, count, pure=False) for first, count in chunks]
-        for fut in as_completed(futures):
+        futures = {client.submit(_run_chunk, job_f, first, count, pure=False) for first, count in chunks}
+        for fut in as_completed(list(futures)):
             on_result(fut.result())
+            futures.discard(fut)  # the last reference: the worker may free the chunk's result now
+            fut.release()
         return time.perf_counter() - t0
     finally:
         if futures and client is not None:
             try:
-                client.cancel(futures)
+                client.cancel(list(futures))
             except Exception:  # noqa: BLE001 - shutting down must go on
                 pass
         if own_client and client is not None:
