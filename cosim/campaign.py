@@ -204,12 +204,22 @@ def _connect(scheduler, timeout):
         raise SimulationError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s ({first})") from None
 
 
-def _warm_worker():
-    """Import the engine and load the BLAS controller on a worker before the timed work."""
+def _warm_worker(ignore_sigint=False):
+    """Import the engine on a worker before the timed work; in our own cluster, leave Ctrl-C to the master.
+
+    (A terminal's Ctrl-C reaches every process of the group; the master then closes the cluster, which stops
+    the workers, instead of each worker printing its own traceback.)
+    """
     from threadpoolctl import ThreadpoolController  # noqa: F401
 
     from cosim import campaign  # noqa: F401
 
+    if ignore_sigint:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
     return os.getpid()
 
 
@@ -238,7 +248,7 @@ def _execute(job, chunks, on_result, workers=None, client=None, processes=True):
                 cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
                                        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, **where)
             client = Client(cluster)
-        client.run(_warm_worker)
+        client.run(_warm_worker, ignore_sigint=cluster is not None and processes)
         job_f = client.scatter(job, broadcast=True)
         t0 = time.perf_counter()
         futures = {client.submit(_run_chunk, job_f, first, count, pure=False) for first, count in chunks}
