@@ -136,6 +136,8 @@ def _add_campaign_parser(sub):
 def cmd_campaign(args, out):
     from .campaign import run_campaign
 
+    if len(args.files) not in (1, 2):
+        raise SwregError("campaign takes [SPEC] DESIGN.json")
     spec, design = _load_verify_inputs(args.files)
     bar = None
     if sys.stderr.isatty():
