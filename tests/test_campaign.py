@@ -340,3 +340,15 @@ def test_in_process_campaign_does_not_import_dask(design_file):
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_block_streams_are_children_of_one_seed_sequence(example_spec, example_design):
+    import cosim.campaign as campaign
+
+    loop = ClosedLoop.from_design(example_spec, example_design)
+    box = InitialStateBox(center=np.zeros(loop.d), scale=np.ones(loop.d))
+    job = campaign._Job(loop=loop, signal=parse_signal("iid"), init=box, seed=42, runs=10_000, samples=5, tol=0.0,
+                        block_runs=1000, keep_worst=1, envelope_window=1)
+    children = np.random.SeedSequence(42).spawn(10)
+    for b in (0, 3, 9):
+        assert job.block_rng(b).random() == np.random.default_rng(children[b]).random()
