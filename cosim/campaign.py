@@ -51,6 +51,7 @@ ENVELOPE_PERCENTILES = (50.0, 90.0, 99.0, 99.9, 100.0)
 CAMPAIGN_FILES = ("campaign.json", "runs.parquet", "envelope.png")
 SCHEDULER_TIMEOUT_S = 10.0
 REPLAY_TOL = 1e-9
+RECORD_SIGMA_BYTES = 1 << 24
 
 
 def metric_columns(p):
@@ -150,8 +151,17 @@ def _run_block(job, b):
     size = stop - start
     z0, src = job.scenario(b)
     z0 = z0[:size]
-    m = run_batch(job.loop, z0, lambda k: src(k)[:size], samples=job.samples, tol=job.tol,
-                  envelope_window=job.envelope_window)
+    # keep the modes for the worst rows when they fit (int8, at most RECORD_SIGMA_BYTES); else regenerate them
+    record = np.empty((job.samples, size), dtype=np.int8) \
+        if job.loop.n_modes <= 127 and job.samples * size <= RECORD_SIGMA_BYTES else None
+
+    def column(k):
+        col = src(k)[:size]
+        if record is not None:
+            record[k] = col
+        return col
+
+    m = run_batch(job.loop, z0, column, samples=job.samples, tol=job.tol, envelope_window=job.envelope_window)
     peak_all = m.peak_abs_error.max(axis=1)
     cols = {"run": np.arange(start, stop, dtype=np.int64), "peak_abs_error": peak_all}
     for j in range(job.loop.p):
@@ -161,7 +171,8 @@ def _run_block(job, b):
                  "x_norm_peak": m.x_norm_peak})
     # worst rows of the block: largest peak, ties by run index (lexsort: last key first)
     order = np.lexsort((np.arange(size), -peak_all))[:job.keep_worst]
-    worst = {"rows": order + start, "z0": z0[order], "sigma": job.sigma_rows(b, order),
+    sigma = record[:, order].T.astype(np.int64) if record is not None else job.sigma_rows(b, order)
+    worst = {"rows": order + start, "z0": z0[order], "sigma": sigma,
              "peak": peak_all[order]}
     return cols, m.envelope, worst
 

@@ -143,6 +143,14 @@ def test_bit_identical_for_any_chunking_and_workers(example_spec, example_design
     pytest.importorskip("dask.distributed")
     _same(base, run_campaign(example_spec, example_design, chunk_runs=128, workers=2, processes=False, **kw))
     _same(base, run_campaign(example_spec, example_design, chunk_runs=64, workers=1, processes=True, **kw))
+    # the worst runs' modes are the same whether kept during the run or regenerated from the block's seed
+    import cosim.campaign as campaign
+
+    saved, campaign.RECORD_SIGMA_BYTES = campaign.RECORD_SIGMA_BYTES, 0
+    try:
+        _same(base, run_campaign(example_spec, example_design, **kw))
+    finally:
+        campaign.RECORD_SIGMA_BYTES = saved
     # the runs are those of a longer campaign with the same seed (a run depends only on the seed and its index)
     longer = run_campaign(example_spec, example_design, **{**kw, "runs": 400})
     for k in base.columns:
