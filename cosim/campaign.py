@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from plant_fmu.exceptions import DesignError, SimulationError, SpecTypeError, SwregError
+from plant_fmu.signals import available_memory
 
 from .batch import ENVELOPE_BINS, ClosedLoop, envelope_bin_edges, run_batch, simulate_batch
 from .scenarios import InitialStateBox, SignalFamily, parse_signal, witness_words
@@ -64,21 +65,6 @@ def metric_columns(p):
 
 def _bytes_per_run(p):
     return sum(np.dtype(t).itemsize for _, t in metric_columns(p))
-
-
-def _available_memory():
-    """Bytes of memory available (Linux MemAvailable, else physical memory), or None when unknown."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def _canonical_hash(obj):
@@ -497,7 +483,7 @@ def run_campaign(spec, design, runs, samples, signal="iid", seed=0, x0_scale=1.0
     check_design_for_spec(spec, design)
     p = spec.p
     need = runs * _bytes_per_run(p)
-    limit = memory_limit if memory_limit is not None else (lambda a: None if a is None else a // 2)(_available_memory())
+    limit = memory_limit if memory_limit is not None else (lambda a: None if a is None else a // 2)(available_memory())
     if limit is not None and need > limit:
         raise SimulationError(f"{runs} runs need {need / 2 ** 30:.3g} GiB for their per-run metrics; only "
                               f"{limit / 2 ** 30:.3g} GiB may be used here; run fewer runs (or several campaigns "

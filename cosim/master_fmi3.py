@@ -26,15 +26,12 @@ The sample loop calls the FMU library's functions through ctypes prototypes
 (value references and buffers prepared once), as the FMI 2.0 fast path does.
 """
 
-import shutil
 from ctypes import CFUNCTYPE, addressof, c_bool, c_double, c_int, c_size_t, c_void_p, cast
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 from plant_fmu.exceptions import FMUError, SimulationError
-from plant_fmu.fmi.interface import groups_of
 
-from .master import _CallFailed
+from .master import FMUInstance, _CallFailed
 
 __all__ = ["FMU3Instance", "Loop3", "MAX_EVENT_ITERATIONS"]
 
@@ -45,23 +42,15 @@ MAX_EVENT_ITERATIONS = 50
 
 
 @dataclass
-class FMU3Instance:
+class FMU3Instance(FMUInstance):
     """One instantiated FMI 3.0 co-simulation FMU with its value references by name and its log.
 
-    The same interface as :class:`cosim.master.FMUInstance` (``refs``, ``expect``,
-    ``groups``, ``count``, ``messages``, ``close``); ``fmu`` is fmpy's ``FMU3Slave``.
+    :class:`cosim.master.FMUInstance` with FMI 3.0's instantiation and
+    initialization (``refs``, ``expect``, ``groups``, ``count``, ``messages``,
+    ``close`` are shared); ``fmu`` is fmpy's ``FMU3Slave``.
     """
 
-    path: Path
-    name: str
-    md: object = None
-    fmu: object = None
-    unzipdir: str = None
-    vr: dict = field(default_factory=dict)
-    log: list = field(default_factory=list)
     event_mode: bool = False
-    _instantiated: bool = False
-    _initialized: bool = False
 
     def open(self, event_mode=True, md=None):
         """Extract and instantiate (``eventModeUsed = event_mode``, logging on, no early return)."""
@@ -110,47 +99,6 @@ class FMU3Instance:
         self.enter_initialization(start_time, parameters)
         self.fmu.exitInitializationMode()
         return self
-
-    def refs(self, names):
-        missing = [n for n in names if n not in self.vr]
-        if missing:
-            raise SimulationError(f"{self.path.name} has no variable {', '.join(missing)}")
-        return [self.vr[n] for n in names]
-
-    def expect(self, role, names, causality):
-        """Raise unless every variable exists with the given causality."""
-        for name in names:
-            got = self.causality.get(name)
-            if got != causality:
-                found = "is missing" if got is None else f"has causality {got}"
-                raise SimulationError(f"{self.path.name} does not have the {role} interface: {name} {found}; "
-                                      f"expected causality {causality}")
-
-    def count(self, prefix):
-        return len(groups_of(self.vr).get(prefix, []))
-
-    @property
-    def groups(self):
-        return groups_of(self.vr)
-
-    def close(self):
-        try:
-            if self._initialized:
-                self.fmu.terminate()
-        except Exception:  # noqa: BLE001 - freeing must go on
-            pass
-        try:
-            if self._instantiated:
-                self.fmu.freeInstance()
-        except Exception:  # noqa: BLE001
-            pass
-        self._instantiated = self._initialized = False
-        if self.unzipdir:
-            shutil.rmtree(self.unzipdir, ignore_errors=True)
-            self.unzipdir = None
-
-    def messages(self):
-        return "; ".join(f"[{s}] {m}" for s, m in self.log if s != "OK")
 
 
 _DATA = CFUNCTYPE(c_int, c_void_p, c_void_p, c_size_t, c_void_p, c_size_t)

@@ -93,18 +93,11 @@ def memory_estimate(dims, cone_orders):
 
 
 def available_memory():
-    """Bytes of memory available to this process (``MemAvailable`` from /proc/meminfo, else total)."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):
-        return 1 << 62
+    """Bytes of memory available to this process (:func:`plant_fmu.signals.available_memory`; 2**62 when unknown)."""
+    from plant_fmu.signals import available_memory as measured
+
+    have = measured()
+    return 1 << 62 if have is None else int(have)
 
 
 def _fmt_bytes(b):
