@@ -20,9 +20,9 @@
 
 #include "fmi2Functions.h"
 #include "swreg_model.h"
+#include "swreg_glue.h"
 
 #define SWREG_STATE_MAGIC 0x47455253u /* "SREG" */
-#define SWREG_MAX_STEPS 1000000000000LL
 
 typedef enum { PH_INSTANTIATED, PH_INITIALIZATION, PH_STEP, PH_TERMINATED } Phase;
 
@@ -41,11 +41,6 @@ typedef struct {
     char msg[512];
 } Instance;
 
-typedef struct {
-    unsigned int magic;
-    unsigned int size;
-    char guid[64];
-} StateHeader;
 
 /* ---------------------------------------------------------------------------------------------- */
 
@@ -250,24 +245,11 @@ static fmi2Status set_values(Instance *in, const char *fn, const fmi2ValueRefere
     /* validate everything first: a refused call changes nothing */
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(in, fn, vr[k], type) != fmi2OK) return fmi2Error;
-        const SwregVariable *var = &swreg_variables[vr[k]];
         double value = reals ? reals[k] : (double)ints[k];
-        if (var->causality == SWREG_OUTPUT || var->causality == SWREG_CALCULATED_PARAMETER) {
-            logmsg(in, fmi2Error, "logStatusError", "%s: %s is %s and cannot be set", fn, var->name,
-                   var->causality == SWREG_OUTPUT ? "an output" : "a calculated parameter");
+        if (swreg_set_refusal(&in->d.st, (int)vr[k], value, in->d.phase == PH_STEP, "fmi2ExitInitializationMode",
+                              in->msg, sizeof in->msg)) {
+            logmsg(in, fmi2Error, "logStatusError", "%s: %s", fn, in->msg);
             return fmi2Error;
-        }
-        if (var->causality == SWREG_PARAMETER) {
-            if (in->d.phase == PH_STEP) {
-                logmsg(in, fmi2Error, "logStatusError",
-                       "%s: %s is a fixed parameter; it can be set only before fmi2ExitInitializationMode", fn,
-                       var->name);
-                return fmi2Error;
-            }
-            if (model_check_parameter(&in->d.st, (int)vr[k], value, in->msg, sizeof in->msg)) {
-                logmsg(in, fmi2Error, "logStatusError", "%s: %s", fn, in->msg);
-                return fmi2Error;
-            }
         }
     }
     int parameters = 0;
@@ -369,42 +351,34 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     INSTANCE(c, "fmi2SerializedFMUstateSize");
     (void)FMUstate;
     if (!size) return fail(in, "fmi2SerializedFMUstateSize: null argument");
-    *size = sizeof(StateHeader) + sizeof(Snapshot);
+    *size = sizeof(SwregStateHeader) + sizeof(Snapshot);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     INSTANCE(c, "fmi2SerializeFMUstate");
     if (!FMUstate || !serializedState) return fail(in, "fmi2SerializeFMUstate: null argument");
-    if (size < sizeof(StateHeader) + sizeof(Snapshot))
+    if (size < sizeof(SwregStateHeader) + sizeof(Snapshot))
         return fail(in, "fmi2SerializeFMUstate: the buffer is smaller than fmi2SerializedFMUstateSize");
-    StateHeader h;
-    memset(&h, 0, sizeof h);
-    h.magic = SWREG_STATE_MAGIC;
-    h.size = (unsigned int)sizeof(Snapshot);
-    strncpy(h.guid, MODEL_GUID, sizeof h.guid - 1);
-    memcpy(serializedState, &h, sizeof h);
-    memcpy(serializedState + sizeof h, FMUstate, sizeof(Snapshot));
+    swreg_serialize(SWREG_STATE_MAGIC, FMUstate, sizeof(Snapshot), (unsigned char *)serializedState);
     return fmi2OK;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     INSTANCE(c, "fmi2DeSerializeFMUstate");
-    StateHeader h;
+    Snapshot tmp;
     if (!serializedState || !FMUstate) return fail(in, "fmi2DeSerializeFMUstate: null argument");
-    if (size != sizeof h + sizeof(Snapshot))
-        return fail(in, "fmi2DeSerializeFMUstate: the serialized state has the wrong size");
-    memcpy(&h, serializedState, sizeof h);
-    if (h.magic != SWREG_STATE_MAGIC || h.size != sizeof(Snapshot) || strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0)
-        return fail(in, "fmi2DeSerializeFMUstate: the serialized state is not a state of this FMU");
+    if (swreg_deserialize(SWREG_STATE_MAGIC, (const unsigned char *)serializedState, size, &tmp, sizeof tmp, in->msg,
+                          sizeof in->msg)) {
+        logmsg(in, fmi2Error, "logStatusError", "fmi2DeSerializeFMUstate: %s", in->msg);
+        return fmi2Error;
+    }
+    if (tmp.phase < PH_INSTANTIATED || tmp.phase > PH_TERMINATED)
+        return fail(in, "fmi2DeSerializeFMUstate: the serialized state is corrupt");
     Snapshot *s = (Snapshot *)in->cb.allocateMemory(1, sizeof(Snapshot));
     if (!s) return fail(in, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(s, serializedState + sizeof h, sizeof(Snapshot));
-    if (s->phase < PH_INSTANTIATED || s->phase > PH_TERMINATED) {
-        in->cb.freeMemory(s);
-        return fail(in, "fmi2DeSerializeFMUstate: the serialized state is corrupt");
-    }
+    *s = tmp;
     *FMUstate = s;
     return fmi2OK;
 }
@@ -457,18 +431,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                in->d.phase == PH_TERMINATED ? " (after fmi2Terminate)" : " (call fmi2ExitInitializationMode first)");
         return fmi2Error;
     }
-    double k = communicationStepSize / SWREG_TS;
-    long long steps = 0;
-    int ok = isfinite(k) && k >= 0.5 && k < (double)SWREG_MAX_STEPS;
-    if (ok) {
-        steps = (long long)(k + 0.5);
-        double dk = k - (double)steps;
-        ok = steps >= 1 && (dk < 0 ? -dk : dk) <= 1e-9 * (k > 1.0 ? k : 1.0);
-    }
-    if (!ok) {
-        logmsg(in, fmi2Discard, "logStatusDiscard",
-               "step size %g s is not a positive multiple of the sampling time Ts = %g s; step refused",
-               communicationStepSize, SWREG_TS);
+    long long steps;
+    if (swreg_step_count(communicationStepSize, &steps, in->msg, sizeof in->msg)) {
+        logmsg(in, fmi2Discard, "logStatusDiscard", "%s", in->msg);
         return fmi2Discard;
     }
     if (model_step(&in->d.st, steps, in->msg, sizeof in->msg)) {

@@ -34,9 +34,9 @@
 
 #include "fmi3Functions.h"
 #include "swreg_model.h"
+#include "swreg_glue.h"
 
 #define SWREG_STATE_MAGIC 0x33524753u /* "SGR3" */
-#define SWREG_MAX_STEPS 1000000000000LL
 #define VR_TIME N_VARS /* the independent variable: the value reference after the model's variables */
 
 typedef enum { PH_INSTANTIATED, PH_INITIALIZATION, PH_EVENT, PH_STEP, PH_TERMINATED } Phase;
@@ -62,11 +62,6 @@ typedef struct {
     char msg[512];
 } Instance;
 
-typedef struct {
-    unsigned int magic;
-    unsigned int size;
-    char token[64];
-} StateHeader;
 
 /* ---------------------------------------------------------------------------------------------- */
 
@@ -399,24 +394,11 @@ static fmi3Status set_values(Instance *in, const char *fn, const fmi3ValueRefere
             return fmi3Error;
         }
         if (check_vr(in, fn, vr[k], type) != fmi3OK) return fmi3Error;
-        const SwregVariable *var = &swreg_variables[vr[k]];
         double value = reals ? reals[k] : (double)ints[k];
-        if (var->causality == SWREG_OUTPUT || var->causality == SWREG_CALCULATED_PARAMETER) {
-            logmsg(in, fmi3Error, "%s: %s is %s and cannot be set", fn, var->name,
-                   var->causality == SWREG_OUTPUT ? "an output" : "a calculated parameter");
+        if (swreg_set_refusal(&in->d.st, (int)vr[k], value, in->d.phase == PH_STEP || in->d.phase == PH_EVENT,
+                              "fmi3ExitInitializationMode", in->msg, sizeof in->msg)) {
+            logmsg(in, fmi3Error, "%s: %s", fn, in->msg);
             return fmi3Error;
-        }
-        if (var->causality == SWREG_PARAMETER) {
-            if (in->d.phase == PH_STEP || in->d.phase == PH_EVENT) {
-                logmsg(in, fmi3Error,
-                       "%s: %s is a fixed parameter; it can be set only before fmi3ExitInitializationMode", fn,
-                       var->name);
-                return fmi3Error;
-            }
-            if (model_check_parameter(&in->d.st, (int)vr[k], value, in->msg, sizeof in->msg)) {
-                logmsg(in, fmi3Error, "%s: %s", fn, in->msg);
-                return fmi3Error;
-            }
         }
     }
     int parameters = 0;
@@ -570,38 +552,29 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, siz
     INSTANCE(c);
     (void)FMUState;
     if (!size) return fail(in, "fmi3SerializedFMUStateSize: null argument");
-    *size = sizeof(StateHeader) + sizeof(Snapshot);
+    *size = sizeof(SwregStateHeader) + sizeof(Snapshot);
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
     INSTANCE(c);
     if (!FMUState || !serializedState) return fail(in, "fmi3SerializeFMUState: null argument");
-    if (size < sizeof(StateHeader) + sizeof(Snapshot))
+    if (size < sizeof(SwregStateHeader) + sizeof(Snapshot))
         return fail(in, "fmi3SerializeFMUState: the buffer is smaller than fmi3SerializedFMUStateSize");
-    StateHeader h;
-    memset(&h, 0, sizeof h);
-    h.magic = SWREG_STATE_MAGIC;
-    h.size = (unsigned int)sizeof(Snapshot);
-    strncpy(h.token, MODEL_GUID, sizeof h.token - 1);
-    memcpy(serializedState, &h, sizeof h);
-    memcpy(serializedState + sizeof h, FMUState, sizeof(Snapshot));
+    swreg_serialize(SWREG_STATE_MAGIC, FMUState, sizeof(Snapshot), (unsigned char *)serializedState);
     return fmi3OK;
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     INSTANCE(c);
-    StateHeader h;
-    if (!serializedState || !FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
-    if (size != sizeof h + sizeof(Snapshot))
-        return fail(in, "fmi3DeserializeFMUState: the serialized state has the wrong size");
-    memcpy(&h, serializedState, sizeof h);
-    if (h.magic != SWREG_STATE_MAGIC || h.size != sizeof(Snapshot) ||
-        strncmp(h.token, MODEL_GUID, sizeof h.token) != 0)
-        return fail(in, "fmi3DeserializeFMUState: the serialized state is not a state of this FMU");
     Snapshot tmp;
-    memcpy(&tmp, serializedState + sizeof h, sizeof(Snapshot));
+    if (!serializedState || !FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
+    if (swreg_deserialize(SWREG_STATE_MAGIC, (const unsigned char *)serializedState, size, &tmp, sizeof tmp, in->msg,
+                          sizeof in->msg)) {
+        logmsg(in, fmi3Error, "fmi3DeserializeFMUState: %s", in->msg);
+        return fmi3Error;
+    }
     if (tmp.phase < PH_INSTANTIATED || tmp.phase > PH_TERMINATED)
         return fail(in, "fmi3DeserializeFMUState: the serialized state is corrupt");
     /* a non-NULL *FMUState is a state returned before by this FMU: overwrite it, else allocate one */
@@ -631,17 +604,9 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
                                                : " (call fmi3ExitInitializationMode first)");
         return fmi3Error;
     }
-    double k = communicationStepSize / SWREG_TS;
-    long long steps = 0;
-    int ok = isfinite(k) && k >= 0.5 && k < (double)SWREG_MAX_STEPS;
-    if (ok) {
-        steps = (long long)(k + 0.5);
-        double dk = k - (double)steps;
-        ok = steps >= 1 && (dk < 0 ? -dk : dk) <= 1e-9 * (k > 1.0 ? k : 1.0);
-    }
-    if (!ok) {
-        logmsg(in, fmi3Discard, "step size %g s is not a positive multiple of the sampling time Ts = %g s; step refused",
-               communicationStepSize, SWREG_TS);
+    long long steps;
+    if (swreg_step_count(communicationStepSize, &steps, in->msg, sizeof in->msg)) {
+        logmsg(in, fmi3Discard, "%s", in->msg);
         return fmi3Discard;
     }
     if (in->d.stop_defined) {
