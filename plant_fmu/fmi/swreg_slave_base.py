@@ -123,7 +123,7 @@ class SwregSlave(Fmi2Slave):
         if self.inputs_of[type_name].issuperset(vrs):  # the fast path: inputs only
             v = self.v
             for vr, value in zip(vrs, values):
-                v[vr] = float(value)
+                v[vr] = value
             self.dirty = True
             return
         try:
@@ -159,7 +159,7 @@ class SwregSlave(Fmi2Slave):
                 self.compute_outputs()
                 self.dirty = False
             v = self.v
-            return [convert(v[vr]) for vr in vrs]
+            return [v[vr] for vr in vrs] if type_name == "Real" else [int(v[vr]) for vr in vrs]
         out = []
         for vr in vrs:
             var = self.info[vr] if 0 <= vr < len(self.info) else None
@@ -203,8 +203,8 @@ class SwregSlave(Fmi2Slave):
                 self.log("fmi2DoStep is not allowed " + ("after fmi2Terminate" if self.terminated else
                                                          "before fmi2ExitInitializationMode"), Fmi2Status.error)
                 return False
-            k = step_size / self.Ts if math.isfinite(step_size) else float("nan")
-            steps = int(round(k)) if math.isfinite(k) and 0.5 <= k < MAX_STEPS else 0
+            k = step_size / self.Ts  # NaN and Inf fail the range test below
+            steps = int(k + 0.5) if 0.5 <= k < MAX_STEPS else 0
             if steps < 1 or abs(k - steps) > 1e-9 * max(1.0, k):
                 self.log(f"step size {step_size:g} s is not a positive multiple of the sampling time "
                          f"Ts = {self.Ts:g} s; step refused", Fmi2Status.discard)
