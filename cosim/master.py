@@ -289,24 +289,23 @@ class _Loop:
         return tuple(proto(cast(getattr(lib, name), c_void_p).value) for proto, name in (
             (data, "fmi2SetInteger"), (data, "fmi2GetReal"), (data, "fmi2SetReal"), (step, "fmi2DoStep")))
 
-    def run(self, sigma, t0, h, out, u_out, bar):
-        from ctypes import addressof
+    def _prepare(self, out, u_out):
+        """Components, raw functions, buffer addresses and result-row layout shared by both loops."""
+        from ctypes import addressof as a
 
-        if getattr(self.pf, "fmiCallLogger", None) is not None or getattr(self.rf, "fmiCallLogger", None) is not None:
-            return self._run_logged(sigma, t0, h, out, u_out, bar)
         assert out.flags.c_contiguous and u_out.flags.c_contiguous and out.dtype == u_out.dtype == np.float64
         pc, rc = self.pf.component, self.rf.component
         pc = pc if isinstance(pc, int) else pc.value if hasattr(pc, "value") else pc
         rc = rc if isinstance(rc, int) else rc.value if hasattr(rc, "value") else rc
-        p_set_int, p_get, p_set, p_step = self._raw(self.pf)
-        r_set_int, r_get, r_set, r_step = self._raw(self.rf)
-        a = addressof
-        p_sigma, r_sigma, p_out, p_u = a(self.p_sigma), a(self.r_sigma), a(self.p_out), a(self.p_u)
-        r_u, r_e, sig = a(self.r_u), a(self.r_e), a(self.sigma)
-        sig_buf = self.sigma
-        p, m, n3 = self.p, self.m, 3 * self.p
-        out_row, u_row = out.ctypes.data, u_out.ctypes.data
-        out_stride, u_stride = out.strides[0], u_out.strides[0]
+        return (pc, rc, *self._raw(self.pf), *self._raw(self.rf), a(self.p_sigma), a(self.r_sigma), a(self.p_out),
+                a(self.p_u), a(self.r_u), a(self.r_e), a(self.sigma), self.sigma, self.p, self.m, 3 * self.p,
+                out.ctypes.data, u_out.ctypes.data, out.strides[0], u_out.strides[0])
+
+    def run(self, sigma, t0, h, out, u_out, bar):
+        if getattr(self.pf, "fmiCallLogger", None) is not None or getattr(self.rf, "fmiCallLogger", None) is not None:
+            return self._run_logged(sigma, t0, h, out, u_out, bar)
+        (pc, rc, p_set_int, p_get, p_set, p_step, r_set_int, r_get, r_set, r_step, p_sigma, r_sigma, p_out, p_u, r_u,
+         r_e, sig, sig_buf, p, m, n3, out_row, u_row, out_stride, u_stride) = self._prepare(out, u_out)
         for k in range(sigma.shape[0]):
             self.k = k
             t = t0 + k * h
@@ -330,20 +329,8 @@ class _Loop:
 
     def run_jacobi(self, sigma, t0, h, out, u_out, bar):
         """The conforming FMI 2.0 order: read all outputs (after the previous step), set all inputs, step both."""
-        from ctypes import addressof
-
-        pc, rc = self.pf.component, self.rf.component
-        pc = pc if isinstance(pc, int) else pc.value if hasattr(pc, "value") else pc
-        rc = rc if isinstance(rc, int) else rc.value if hasattr(rc, "value") else rc
-        p_set_int, p_get, p_set, p_step = self._raw(self.pf)
-        r_set_int, r_get, r_set, r_step = self._raw(self.rf)
-        a = addressof
-        p_sigma, r_sigma, p_out, p_u = a(self.p_sigma), a(self.r_sigma), a(self.p_out), a(self.p_u)
-        r_u, r_e, sig = a(self.r_u), a(self.r_e), a(self.sigma)
-        sig_buf = self.sigma
-        p, m, n3 = self.p, self.m, 3 * self.p
-        out_row, u_row = out.ctypes.data, u_out.ctypes.data
-        out_stride, u_stride = out.strides[0], u_out.strides[0]
+        (pc, rc, p_set_int, p_get, p_set, p_step, r_set_int, r_get, r_set, r_step, p_sigma, r_sigma, p_out, p_u, r_u,
+         r_e, sig, sig_buf, p, m, n3, out_row, u_row, out_stride, u_stride) = self._prepare(out, u_out)
         for k in range(sigma.shape[0]):
             self.k = k
             t = t0 + k * h
