@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from cosim import simulate_closed_loop
-from cosim.c_host import HOST_SOURCE, write_host_config
+from cosim.interop.c_host import HOST_SOURCE, write_host_config
 from cosim.master import cosimulate
 from plant_fmu import default_spec
-from plant_fmu.fmu import build_plant_fmu
+from plant_fmu.models.plant import build_plant_fmu
 from regulator_fmu import synthesize
-from regulator_fmu.fmu import build_regulator_fmu
+from regulator_fmu.models.regulator import build_regulator_fmu
 
 
 def _c_host(tmp, plant, reg, sigma):
@@ -87,7 +87,7 @@ def main(argv=None):
         print()
         print("| engine | per sample [us] | ratio to numpy (median of rounds) | max abs diff to numpy |")
         print("|---|---|---|---|")
-        labels = {"numpy": "numpy loop (cosim.numpy_sim)", "native": "cosimulate, native FMUs",
+        labels = {"numpy": "numpy loop (cosim.reference.loop)", "native": "cosimulate, native FMUs",
                   "pythonfmu": "cosimulate, pythonfmu FMUs", "c_host": "C host (env -i), native FMUs, loop only"}
         for name, label in labels.items():
             if not times[name]:

@@ -21,11 +21,11 @@ import numpy as np
 
 from cosim import simulate_closed_loop
 from cosim.master import cosimulate
-from cosim.transfer import jacobi_transfer_model
+from cosim.reference.couplings import jacobi_transfer_model
 from plant_fmu import default_spec
-from plant_fmu.fmu import build_plant_fmu
+from plant_fmu.models.plant import build_plant_fmu
 from regulator_fmu import synthesize
-from regulator_fmu.fmu import build_regulator_fmu
+from regulator_fmu.models.regulator import build_regulator_fmu
 
 CONFIGS = (("FMI 2.0, exact (set sigma, get e, set e, get u, set u, step)", 2, "exact", "numpy"),
            ("FMI 3.0, exact in Event Mode (+ enter Event/Step Mode, update)", 3, "exact", "numpy"),

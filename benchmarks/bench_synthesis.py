@@ -28,7 +28,7 @@ warnings.simplefilter("ignore")
 t0 = time.perf_counter()
 from plant_fmu import default_spec
 from regulator_fmu import synthesize, verify
-from _systems import random_solvable_spec
+from helpers.systems import random_solvable_spec
 t_import = time.perf_counter() - t0
 case = json.loads(sys.argv[1])
 if case["kind"] == "example":

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from cosim import simulate_closed_loop
-from cosim.c_host import HOST3_SOURCE, HOST_SOURCE, write_host_config
+from cosim.interop.c_host import HOST3_SOURCE, HOST_SOURCE, write_host_config
 from cosim.doctor import host_environment
-from cosim.experiment import export_fmus
+from cosim.workflows import export_fmus
 from cosim.master import cosimulate
 from plant_fmu import default_spec
 from regulator_fmu import synthesize
@@ -62,7 +62,7 @@ def main():
             rows.append(("C host (dlopen, FMI 3.0 C API, Event Mode)", np.abs(e - master.e).max(), float("nan"),
                          np.abs(e[-1]).max()))
         try:
-            from cosim.libcosim_engine import run_fmus_libcosim, run_ssp_libcosim
+            from cosim.interop.libcosim import run_fmus_libcosim, run_ssp_libcosim
 
             lc = run_ssp_libcosim(f["system.ssp"], K, spec.p, spec.m)
             rows.append(("libcosim, system.ssp (FMI 2.0)", np.abs(lc.e - master.e).max(), np.abs(lc.u - master.u).max(),
@@ -75,7 +75,7 @@ def main():
             rows.append((f"libcosim: not run ({exc})", np.nan, np.nan, np.nan))
         from fmpy.ssp.simulation import simulate_ssp
 
-        from cosim.ssp import fmpy_parameter_set
+        from cosim.interop.ssp import fmpy_parameter_set
 
         r = simulate_ssp(str(f["system.ssp"]), stop_time=K * spec.sampling_time, step_size=spec.sampling_time,
                          parameter_set=fmpy_parameter_set(int(sigma[0])))

@@ -1,5 +1,14 @@
-"""swreg, co-simulation side: the numpy reference simulation, the fmpy master,
-the paper's experiment, plots and the ``swreg`` command line.
+"""swreg's RUN LAYER (over :mod:`regulator_fmu` and :mod:`plant_fmu`): simulate, co-simulate, campaigns,
+and the ``swreg`` command.
+
+Four sub-packages and the application beside them:
+
+- :mod:`cosim.reference`: the numpy models of the loop, the independent oracle (no FMUs);
+- :mod:`cosim.master`: swreg's fmpy master (FMI 2.0 and 3.0 as sibling instance classes);
+- :mod:`cosim.interop`: other importers and formats (SSP, libcosim, C hosts);
+- :mod:`cosim.campaign`: robustness campaigns (batched, Dask scale-out, worst-case search);
+- the application: :mod:`cosim.workflows` (``reproduce``, ``export_fmus``), :mod:`cosim.cli`,
+  :mod:`cosim.plots`, :mod:`cosim.results`, :mod:`cosim.doctor`.
 
 The public API is re-exported here by name, loaded on first use (so that
 ``swreg --help`` starts without numpy, fmpy or cvxpy).
@@ -7,7 +16,7 @@ The public API is re-exported here by name, loaded on first use (so that
 
 import importlib
 
-_EXPORTS = {"simulate_closed_loop": "numpy_sim", "Results": "results", "read_csv": "results"}
+_EXPORTS = {"simulate_closed_loop": "reference.loop", "Results": "results", "read_csv": "results"}
 
 __all__ = list(_EXPORTS)
 

@@ -3,7 +3,7 @@
 import sys
 
 try:
-    from .cli import main
+    from cosim.cli import main
 except KeyboardInterrupt:  # Ctrl-C while starting up
     print("swreg: interrupted", file=sys.stderr)
     sys.exit(130)

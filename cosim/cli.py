@@ -23,7 +23,7 @@ _SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
 
 
 def _swreg_error(message):
-    from plant_fmu.exceptions import SwregError
+    from plant_fmu.errors import SwregError
 
     return SwregError(message)
 
@@ -36,15 +36,10 @@ def load_spec(path):
 
 
 def _version():
-    """swreg's version: the installed distribution's, else the package's own."""
-    from importlib import metadata
+    """swreg's version (:data:`plant_fmu.__version__`, read without importing numpy)."""
+    from plant_fmu import __version__
 
-    try:
-        return metadata.version("swreg")
-    except metadata.PackageNotFoundError:
-        from plant_fmu import __version__
-
-        return __version__
+    return __version__
 
 
 class _VersionAction(argparse.Action):
@@ -121,7 +116,7 @@ def _load_verify_inputs(paths):
 
 
 def cmd_verify(args, out):
-    from regulator_fmu.verify import verify
+    from regulator_fmu.verification import verify
 
     spec, design = _load_verify_inputs(args.files)
     with TerminalProgress() as progress:
@@ -139,9 +134,9 @@ def _simulate_libcosim(args, sigma):
 
     from fmpy import read_model_description
 
-    from plant_fmu.switching import build_switching_fmu
+    from plant_fmu.models.switching import build_switching_fmu
 
-    from .libcosim_engine import run_fmus_libcosim
+    from cosim.interop.libcosim import run_fmus_libcosim
     from plant_fmu.fmi.interface import groups_of
 
     md = read_model_description(str(args.plant))
@@ -208,7 +203,7 @@ def _add_campaign_parser(sub):
 
 
 def cmd_campaign(args, out):
-    from .campaign import run_campaign
+    from cosim.campaign import run_campaign
 
     if len(args.files) not in (1, 2):
         raise _swreg_error("campaign takes [SPEC] DESIGN.json")
@@ -326,7 +321,7 @@ def build_parser():
 
 
 def cmd_doctor(args, out):
-    from .doctor import doctor_report
+    from cosim.doctor import doctor_report
 
     text, ok = doctor_report()
     print(text, file=out)
@@ -442,7 +437,7 @@ class TerminalProgress:
 
 
 def cmd_reproduce(args, out):
-    from .experiment import reproduce
+    from cosim.workflows import reproduce
 
     spec = load_spec(args.spec)
     sigma = _sigma_option(args, spec.n_modes)
@@ -457,7 +452,7 @@ def cmd_reproduce(args, out):
 def cmd_export(args, out):
     from regulator_fmu.design import load_design
 
-    from .experiment import export_fmus
+    from cosim.workflows import export_fmus
 
     design = load_design(args.design)
     spec = _spec_for(design, args.spec)
@@ -473,7 +468,7 @@ def _interface_counts(path):
     import zipfile
     from xml.etree import ElementTree as ET
 
-    from .master import indexed_count
+    from cosim.master import indexed_count
 
     try:
         with zipfile.ZipFile(path) as z:
@@ -489,7 +484,7 @@ def _simulation_sigma(args, out):
     """σ for ``simulate``: --sigma, else the table of switching.fmu beside the plant FMU; checked against the modes."""
     from plant_fmu.signals import check_sigma_modes, fmu_mode_count
 
-    from .master import switching_table
+    from cosim.master import switching_table
 
     counts = {name: fmu_mode_count(path) for name, path in (("plant", args.plant), ("regulator", args.regulator))}
     known = {k: v for k, v in counts.items() if v is not None}
@@ -523,7 +518,7 @@ def cmd_simulate(args, out):
     if args.engine == "libcosim":
         results = _simulate_libcosim(args, sigma.tolist())
     else:
-        from .master import cosimulate
+        from cosim.master import cosimulate
 
         results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0,
                              coupling=args.coupling)
@@ -531,7 +526,7 @@ def cmd_simulate(args, out):
         if args.output:
             results.to_csv(stage[args.output])
         if args.plot:
-            from .plots import plot_error
+            from cosim.plots import plot_error
 
             plot_error(results, stage[args.plot])
     e = results.e
@@ -585,7 +580,7 @@ def _main(argv, out):
     out = sys.stdout if out is None else out
     parser = build_parser()
     args = parser.parse_args(argv)
-    from plant_fmu.exceptions import debug_enabled
+    from plant_fmu.errors import debug_enabled
 
     debug = debug_enabled()
     try:
@@ -608,7 +603,7 @@ def _main(argv, out):
 
 def _one_line(exc):
     """The exit code and the one line that report ``exc``."""
-    from plant_fmu.exceptions import NotSolvableError, SwregError
+    from plant_fmu.errors import NotSolvableError, SwregError
 
     if isinstance(exc, NotSolvableError):
         return EXIT_FAIL, f"swreg: {exc}"

@@ -58,7 +58,7 @@ def host_environment():
 
 
 def _compiler_line():
-    from plant_fmu.exceptions import FMUError
+    from plant_fmu.errors import FMUError
     from plant_fmu.fmi.native import find_compiler
 
     try:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.exceptions import SimulationError
+from plant_fmu.errors import SimulationError
 
 __all__ = ["Results", "grid_time_text", "read_csv"]
 

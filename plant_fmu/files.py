@@ -24,7 +24,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from .exceptions import OutputError
+from .errors import OutputError
 
 __all__ = ["Staging", "atomic_write", "check_target", "check_targets", "file_mode", "install", "staged"]
 
@@ -84,7 +84,7 @@ def check_target(path, force=False, suffix=None, create_parents=False, error=Out
     create_parents : bool
         Accept a missing folder that can be created.
     error : type
-        The exception raised (a :class:`~plant_fmu.exceptions.SwregError`).
+        The exception raised (a :class:`~plant_fmu.errors.SwregError`).
 
     Raises
     ------

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import SpecError
+from .errors import SpecError
 
 __all__ = [
     "as_sigma",

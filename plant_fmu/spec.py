@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._checks import as_matrix, as_vector
-from .exceptions import SpecError, SpecTypeError
+from .validate import as_matrix, as_vector
+from .errors import SpecError, SpecTypeError
 from .signals import as_sigma, schedule_to_sigma
 
 __all__ = [

@@ -1,5 +1,5 @@
-"""swreg, regulator side: geometric subspaces, solvability, LMIs, synthesis,
-verification and the regulator FMU.
+"""swreg's DESIGN LAYER (over the base layer :mod:`plant_fmu`): geometric subspaces,
+solvability, LMIs, synthesis, verification and the regulator FMU (:mod:`regulator_fmu.models.regulator`).
 
 The public API is re-exported here by name; :mod:`regulator_fmu.subspaces`
 holds the subspace toolkit.  The names are loaded on first use, so importing
@@ -8,8 +8,6 @@ commands that solve an LMI pay for it.
 """
 
 import importlib
-import sys
-import types
 
 _EXPORTS = {
     "subspaces": None,
@@ -31,13 +29,20 @@ _EXPORTS = {
     "solve_regulator_equations": "solvability",
     "SynthesisOptions": "synthesis",
     "synthesize": "synthesis",
-    "Verification": "verify",
-    "closed_loop_matrices": "verify",
-    "find_common_lyapunov": "verify",
-    "find_switched_lyapunov": "verify",
-    "structured_certificate": "verify",
-    "jsr_lower_bound": "verify",
-    "verify": "verify",
+    "Verification": "verification",
+    "closed_loop_matrices": "verification",
+    "find_common_lyapunov": "verification",
+    "find_switched_lyapunov": "verification",
+    "structured_certificate": "verification",
+    "jsr_lower_bound": "verification",
+    "verify": "verification",
+    "build_regulator_fmu": "models.regulator",
+    # the errors the design layer raises, from the one error tree in the base layer
+    "DesignError": "plant_fmu.errors",
+    "NotSolvableError": "plant_fmu.errors",
+    "SolverError": "plant_fmu.errors",
+    "LMISizeError": "plant_fmu.errors",
+    "regulator_model": "models.regulator",
 }
 
 __all__ = list(_EXPORTS)
@@ -50,26 +55,10 @@ def __getattr__(name):
     if module is None:
         value = importlib.import_module(f"{__name__}.{name}")
     else:
-        value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+        path = module if module.startswith("plant_fmu.") else f"{__name__}.{module}"
+        value = getattr(importlib.import_module(path), name)
     globals()[name] = value
     return value
-
-
-class _Package(types.ModuleType):
-    """Keeps a function that shares its submodule's name (``verify``) when the submodule is imported.
-
-    Importing ``regulator_fmu.verify`` binds the package attribute ``verify``
-    to the submodule; the eager ``from .verify import verify`` used to rebind
-    it to the function, and this does the same for the lazy imports.
-    """
-
-    def __setattr__(self, name, value):
-        if isinstance(value, types.ModuleType) and _EXPORTS.get(name) == name:
-            value = getattr(value, name)
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
 
 
 def __dir__():

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu._checks import as_matrix
-from plant_fmu.exceptions import DesignError, SpecError, SpecTypeError
+from plant_fmu.validate import as_matrix
+from plant_fmu.errors import DesignError, SpecError, SpecTypeError
 from plant_fmu.spec import spec_from_dict
 
 __all__ = ["Design", "load_design", "design_from_dict"]

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_fmu.exceptions import SolverError, SpecError
+from plant_fmu.errors import SolverError, SpecError
 
 from . import sdp
 from .certificates import RATE_MARGIN, check_certificate
@@ -74,7 +74,7 @@ class LMIOptions:
         use a slightly slower one (with a :class:`DecayRateWarning`).
     force : bool
         Solve even when the LMI looks too large for the free memory (otherwise
-        :class:`~plant_fmu.exceptions.LMISizeError`).
+        :class:`~plant_fmu.errors.LMISizeError`).
     balance : bool
         Solve the output-injection LMI in balanced coordinates
         ``x~ = D^-1 x`` (``D`` diagonal, powers of 2, from

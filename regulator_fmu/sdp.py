@@ -37,7 +37,7 @@ import numpy as np
 from cvxopt import solvers
 from scipy.linalg import cho_factor, cho_solve
 
-from plant_fmu.exceptions import LMISizeError
+from plant_fmu.errors import LMISizeError
 
 __all__ = ["Term", "LMIProblem", "SDPResult", "solve_lmi", "memory_estimate", "available_memory",
            "check_size"]

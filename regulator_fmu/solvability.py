@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant_fmu.exceptions import SolverError, SpecError
+from plant_fmu.errors import SolverError, SpecError
 
 from . import subspaces as sp
-from ._runtime import Progress, blas_threads
+from .runtime import Progress, blas_threads
 from .lmi import LMIOptions, GainResult, output_injection_gains, state_feedback_gains
 
 __all__ = ["Condition", "RegulatorEquations", "SolvabilityReport", "solve_regulator_equations", "check_solvability"]

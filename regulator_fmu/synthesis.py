@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant_fmu.exceptions import NotSolvableError, SolverError, SpecError
+from plant_fmu.errors import NotSolvableError, SolverError, SpecError
 
-from ._runtime import Progress, blas_threads
+from .runtime import Progress, blas_threads
 from .design import Design
 from .lmi import LMIOptions
 from .solvability import check_solvability
@@ -85,7 +85,7 @@ def synthesize(spec, options=None, report=None, progress=None):
         When a required condition fails; ``exc.report`` has the details.
     SolverError
         When the assembled loop fails the certificate check that
-        :func:`~regulator_fmu.verify.verify` applies (same tolerance policy).
+        :func:`~regulator_fmu.verification.verify` applies (same tolerance policy).
     LMISizeError
         When an LMI would not fit in memory (``options.force`` overrides).
     """
@@ -95,7 +95,7 @@ def synthesize(spec, options=None, report=None, progress=None):
 
 
 def _synthesize(spec, options, report, progress):
-    from .verify import structured_certificate
+    from .verification import structured_certificate
 
     if report is None:
         report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"), progress=progress)

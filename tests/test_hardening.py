@@ -16,10 +16,10 @@ import pytest
 
 from cosim import Results, read_csv, simulate_closed_loop
 from cosim.cli import HELP_DEFAULT_ALPHA, TerminalProgress, build_parser, main
-from cosim.experiment import PHASES, export_fmus, reproduce
-from plant_fmu import exceptions as exc_module
+from cosim.workflows import PHASES, export_fmus, reproduce
+from plant_fmu import errors as exc_module
 from plant_fmu import spec_from_dict
-from plant_fmu.exceptions import OutputError, SpecError, SpecTypeError, SwregError
+from plant_fmu.errors import OutputError, SpecError, SpecTypeError, SwregError
 from plant_fmu.files import atomic_write, check_targets, file_mode, staged
 from plant_fmu.signals import (
     as_sigma,
@@ -203,7 +203,7 @@ def test_ctrl_c_is_one_line(monkeypatch, capsys):
 def test_ctrl_c_inside_an_fmu_is_reported_as_an_interruption(monkeypatch, capsys):
     """pythonfmu turns a KeyboardInterrupt inside the FMU into fmi2Fatal; the CLI still says 'interrupted'."""
     import cosim.cli
-    from plant_fmu.exceptions import SimulationError
+    from plant_fmu.errors import SimulationError
 
     def fmu_swallows_ctrl_c(args, out):
         try:
@@ -383,7 +383,7 @@ def test_every_error_derives_from_swreg_error():
     builtin = {"ValueError", "TypeError", "RuntimeError", "Exception", "KeyError", "IndexError"}
     for folder in ("plant_fmu", "cosim"):
         for path in (ROOT / folder).rglob("*.py"):
-            if path.name.endswith("_slave.py"):
+            if path.name == "slave.py":
                 continue
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call):
@@ -447,7 +447,7 @@ def test_libcosim_tests_skip_without_libcosimpy(tmp_path):
     (blocker / "__init__.py").write_text("raise ImportError('libcosimpy blocked for this test')\n")
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "block"))
     r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "libcosim",
-                        "tests/test_interop.py"], capture_output=True, text=True, cwd=ROOT, env=env, check=False,
+                        "tests/test_cosim/test_interop.py"], capture_output=True, text=True, cwd=ROOT, env=env, check=False,
                        timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"\b[1-9]\d* skipped", r.stdout) and "passed" not in r.stdout and "failed" not in r.stdout, \

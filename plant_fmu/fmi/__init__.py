@@ -13,7 +13,7 @@ Mode; only the native backend writes FMI 3.0 (one module per FMI version:
 :mod:`plant_fmu.fmi.fmi2`, :mod:`plant_fmu.fmi.fmi3`).
 """
 
-from ..exceptions import FMUError
+from ..errors import FMUError
 from .interface import (PLANT_ROLE, REGULATOR_ROLE, SWITCHING_ROLE, Interface, InterfaceBuilder, Role, Variable,
                         groups_of, indexed)
 from .model import FMUModel

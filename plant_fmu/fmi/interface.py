@@ -18,7 +18,7 @@ lists of its own.
 
 from dataclasses import dataclass, field
 
-from ..exceptions import FMUError
+from ..errors import FMUError
 
 __all__ = ["Variable", "Interface", "InterfaceBuilder", "indexed", "groups_of", "PLANT_ROLE", "REGULATOR_ROLE",
            "SWITCHING_ROLE", "Role"]

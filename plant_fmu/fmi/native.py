@@ -32,7 +32,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from ..exceptions import FMUError
+from ..errors import FMUError
 from ..files import install
 from . import fmi2, fmi3
 

@@ -1,7 +1,7 @@
 """The pythonfmu backend: Python slaves run inside the host by pythonfmu.
 
 The slave module (equations only) and the shared base
-(:mod:`plant_fmu.fmi.swreg_slave_base`) are copied into the FMU under names
+(:mod:`plant_fmu.fmi.slave_base`) are copied into the FMU under names
 versioned with swreg's version (``swreg_v0_2_0_plant``, ``swreg_v0_2_0_base``),
 so FMUs of different swreg versions can share one Python process.  The
 interface travels in ``resources/swreg_data.json``, and the ModelStructure
@@ -21,13 +21,13 @@ from pathlib import Path
 from xml.dom import minidom
 from xml.etree import ElementTree as ET
 
-from ..exceptions import FMUError
+from ..errors import FMUError
 from ..files import install
 from . import fmi2
 
 __all__ = ["build_pythonfmu_fmu", "module_names"]
 
-BASE = Path(__file__).resolve().with_name("swreg_slave_base.py")
+BASE = Path(__file__).resolve().with_name("slave_base.py")
 
 
 def module_names(kind):

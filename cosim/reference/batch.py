@@ -1,0 +1,289 @@
+"""The batched closed-loop recurrence: many runs at once, the mode chosen per run and sample.
+
+The loop plant + exosystem + regulator has the state ``z = [x; xg; xr]``
+(``d = n + ng + nr``).  Per mode ``i`` it is one linear map
+
+    z(k+1) = Φ_i z(k),    e(k) = E_i z(k),    E_i = [-C_i, Eg_i, 0],
+
+with ``u = L_i xr + K_i e`` substituted (see :meth:`ClosedLoop.from_design`).
+At each sample every run is advanced by one matrix product with
+``[Φ_i^T | E_i^T]`` (``d x (d + p)``) of the most frequent mode ``i``, which
+gives ``z(k+1)`` and ``e(k)`` together; the runs in the other modes are
+gathered, advanced with their own mode's matrix and written over their rows.  Runs never mix: a run's numbers depend only
+on its own initial state and modes, and on the group it shares a product with
+(which is fixed by the batch a caller passes in; :mod:`cosim.campaign` keeps
+batches fixed by run index so results do not depend on chunking).
+
+:func:`run_batch` is the only numpy engine for many runs; it computes the
+campaign metrics on the fly and, through ``observe``, lets a caller see
+``e(k)`` of every run (to record it, or to reduce it otherwise).  The per-run
+reference :func:`cosim.reference.loop.simulate_closed_loop` stays independent of it.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from plant_fmu.errors import SimulationError
+
+__all__ = ["ClosedLoop", "BatchMetrics", "run_batch", "simulate_batch", "ENVELOPE_BINS", "envelope_bin_edges"]
+
+# log histogram of |e| for the envelope: 2**-ENV_MANTISSA_BITS sub-bins per octave between 2**ENV_EMIN and
+# 2**ENV_EMAX; values below (and 0) fall in bin 0, values above (and inf/nan) in the last bin
+ENV_MANTISSA_BITS = 4
+ENV_EMIN, ENV_EMAX = -60, 40
+ENVELOPE_BINS = (ENV_EMAX - ENV_EMIN) << ENV_MANTISSA_BITS
+_ENV_SHIFT = 52 - ENV_MANTISSA_BITS
+_ENV_OFFSET = (1023 + ENV_EMIN) << ENV_MANTISSA_BITS
+
+
+def envelope_bin_edges():
+    """Upper edges of the envelope histogram bins (``ENVELOPE_BINS`` values, increasing)."""
+    b = np.arange(1, ENVELOPE_BINS + 1)
+    sub = 1 << ENV_MANTISSA_BITS
+    return np.ldexp(1.0 + (b % sub) / sub, ENV_EMIN + b // sub)
+
+
+def _envelope_bins(values, out=None):
+    """Histogram bin of each non-negative float64 (exponent and leading mantissa bits of its IEEE pattern)."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    b = np.empty(values.shape, dtype=np.int64) if out is None else out
+    np.right_shift(values.view(np.int64), _ENV_SHIFT, out=b)
+    np.subtract(b, _ENV_OFFSET, out=b)
+    np.maximum(b, 0, out=b)
+    np.minimum(b, ENVELOPE_BINS - 1, out=b)
+    return b
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """Per-mode closed-loop maps of plant + exosystem + regulator, state ``z = [x; xg; xr]``.
+
+    Attributes
+    ----------
+    Phi : ndarray (N, d, d)
+        ``z(k+1) = Phi[i] z(k)`` in mode ``i + 1``.
+    E : ndarray (N, p, d)
+        ``e(k) = E[i] z(k)``.
+    n, ng, nr : int
+        Sizes of ``x``, ``xg`` and ``xr`` in ``z``.
+    """
+
+    Phi: np.ndarray
+    E: np.ndarray
+    n: int
+    ng: int
+    nr: int
+
+    @classmethod
+    def from_design(cls, spec, design):
+        """Build the maps from a spec and a regulator design.
+
+        With ``e = Eg_i xg - C_i x`` and ``u = L_i xr + K_i e``:
+        ``x+ = A_i x + B_i u + D_i xg``, ``xg+ = Ag_i xg``, ``xr+ = N_i xr + M_i e``.
+        """
+        design.check_against(spec)
+        n, ng, nr, p, m = spec.n, spec.ng, design.nr, spec.p, spec.m
+        d = n + ng + nr
+        Phi, E = np.zeros((spec.n_modes, d, d)), np.zeros((spec.n_modes, p, d))
+        for i, mo in enumerate(spec.modes):
+            Ei = np.hstack([-mo.C, mo.Eg, np.zeros((p, nr))])
+            U = np.hstack([np.zeros((m, n + ng)), design.L[i]]) + design.K[i] @ Ei
+            Phi[i, :n] = np.hstack([mo.A, mo.D, np.zeros((n, nr))]) + mo.B @ U
+            Phi[i, n:n + ng, n:n + ng] = mo.Ag
+            Phi[i, n + ng:] = np.hstack([np.zeros((nr, n + ng)), design.N[i]]) + design.M[i] @ Ei
+            E[i] = Ei
+        return cls(Phi=Phi, E=E, n=n, ng=ng, nr=nr)
+
+    @property
+    def n_modes(self):
+        return int(self.Phi.shape[0])
+
+    @property
+    def d(self):
+        """Loop states ``n + ng + nr``."""
+        return int(self.Phi.shape[1])
+
+    @property
+    def p(self):
+        """Error components."""
+        return int(self.E.shape[1])
+
+    def stack(self, x0, xg0, xr0):
+        """``z0 = [x0; xg0; xr0]`` for one run (1-D) or many (2-D, one row per run)."""
+        return np.concatenate([np.atleast_2d(x0), np.atleast_2d(xg0), np.atleast_2d(xr0)], axis=1) \
+            if np.ndim(x0) == 2 else np.concatenate([x0, xg0, xr0])
+
+    def split(self, z):
+        """``(x, xg, xr)`` of ``z`` (last axis)."""
+        n, ng = self.n, self.ng
+        return z[..., :n], z[..., n:n + ng], z[..., n + ng:]
+
+    def step_matrices(self):
+        """``[Phi_i^T | E_i^T]`` per mode, C-contiguous ``d x (d + p)``: ``z^T W_i = [z(k+1)^T, e(k)^T]``."""
+        return tuple(np.ascontiguousarray(np.hstack([self.Phi[i].T, self.E[i].T])) for i in range(self.n_modes))
+
+
+@dataclass(frozen=True, eq=False)
+class BatchMetrics:
+    """What :func:`run_batch` measured, one entry per run.
+
+    Attributes
+    ----------
+    peak_abs_error : ndarray (B, p)
+        ``max_k |e_j(k)|`` per output ``j``.
+    peak_sample : ndarray of int (B,)
+        First sample at which ``max_j |e_j(k)|`` reaches its peak.
+    final_abs_error : ndarray (B, p)
+        ``|e_j(K-1)|``.
+    settling_sample : ndarray of int (B,)
+        First sample ``k`` with ``max_j |e_j(k')| < tol`` for all ``k' >= k`` up to
+        ``K-1``; ``-1`` when ``|e(K-1)| >= tol`` (not settled within the horizon).
+    x_norm_initial, x_norm_peak : ndarray (B,)
+        ``||x(0)||_2`` and ``max_k ||x(k)||_2`` (plant state, ``k = 0..K-1``).
+    envelope : ndarray of int64 (W, ENVELOPE_BINS) or None
+        Per time window, how many runs have ``max_j |e_j|`` (the largest value in
+        the window) in each log bin.
+    """
+
+    peak_abs_error: np.ndarray
+    peak_sample: np.ndarray
+    final_abs_error: np.ndarray
+    settling_sample: np.ndarray
+    x_norm_initial: np.ndarray
+    x_norm_peak: np.ndarray
+    envelope: np.ndarray = None
+
+
+def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_window=None):
+    """Advance many runs of the closed loop at once and measure them.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    z0 : ndarray (B, d)
+        Initial states ``[x0; xg0; xr0]``, one row per run.
+    sigma : ndarray of int (B, K) or callable
+        Modes (1-based) per run and sample, or a function ``k -> (B,)`` array of
+        modes called once per sample in order ``k = 0, 1, ..`` (so a signal can
+        be generated as it is used and never stored).
+    samples : int, optional
+        ``K``; required with a callable ``sigma``.
+    tol : float
+        Settling tolerance for ``settling_sample``.
+    observe : callable, optional
+        ``observe(k, e)`` with ``e`` the ``(B, p)`` errors at sample ``k`` (a view,
+        valid during the call only).
+    envelope_window : int, optional
+        Histogram ``max_j |e_j|`` over windows of this many samples; no envelope when omitted.
+
+    Returns
+    -------
+    BatchMetrics
+    """
+    z0 = np.array(z0, dtype=np.float64, ndmin=2, order="C")
+    B, d, p, n, N = z0.shape[0], loop.d, loop.p, loop.n, loop.n_modes
+    if z0.shape[1] != d:
+        raise SimulationError(f"initial states have {z0.shape[1]} entries per run; the loop has {d}")
+    if callable(sigma):
+        if samples is None:
+            raise SimulationError("run_batch needs samples with a callable sigma")
+        column = sigma
+        K = int(samples)
+    else:
+        table = np.asarray(sigma)
+        if table.ndim != 2 or table.shape[0] != B:
+            raise SimulationError(f"sigma must have one row of modes per run ({B}); got shape {table.shape}")
+        if table.size and (table.min() < 1 or table.max() > N):
+            raise SimulationError(f"sigma has a mode outside 1..{N}")
+        K = table.shape[1] if samples is None else int(samples)
+        if K > table.shape[1]:
+            raise SimulationError(f"sigma has {table.shape[1]} samples; {K} requested")
+        columns = np.ascontiguousarray(table.T)
+
+        def column(k):
+            return columns[k]
+    if K <= 0:
+        raise SimulationError(f"samples must be positive; got {K}")
+    W = loop.step_matrices()
+    # two (B, d + p) buffers [z(k+1) | e(k)], used in turn; rows are gathered from the whole contiguous
+    # previous buffer (gathering from the strided z part, or Z[ix], allocates a large temporary each time, and
+    # under allocator settings such as Dask's MALLOC_TRIM_THRESHOLD_ every one costs page faults)
+    bufs = (np.empty((B, d + p)), np.empty((B, d + p)))
+    bufs[1][:, :d] = z0
+    gathered, product = np.empty((B, d + p)), np.empty((B, d + p))
+    peak = np.zeros((p, B))  # per output in rows: column-wise ops on (B, p) views are slow for small p
+    peak_all = np.full(B, -1.0)
+    peak_k = np.zeros(B, dtype=np.int64)
+    last_above = np.full(B, -1, dtype=np.int64)
+    x2 = np.einsum("ij,ij->i", z0[:, :n], z0[:, :n])
+    x2_peak = x2.copy()
+    ae = np.empty((p, B))
+    mk = np.empty(B)
+    mask = np.empty(B, dtype=bool)
+    masks = np.empty((N, B), dtype=bool)
+    counts = np.zeros(N, dtype=np.int64)
+    if envelope_window is not None:
+        n_win = -(-K // int(envelope_window))
+        hist = np.zeros((n_win, ENVELOPE_BINS), dtype=np.int64)
+        wmax = np.zeros(B)
+        bins = np.empty(B, dtype=np.int64)
+    for k in range(K):
+        s = column(k)
+        S, prev = bufs[k & 1], bufs[(k + 1) & 1]
+        Z = prev[:, :d]
+        if k:
+            np.einsum("ij,ij->i", Z[:, :n], Z[:, :n], out=x2)
+            np.maximum(x2_peak, x2, out=x2_peak)
+        # the most frequent mode advances every run in one product; the runs of the other modes are
+        # gathered, advanced and written over their rows (fewer calls and copies than one group per mode)
+        for i in range(N):
+            np.equal(s, i + 1, out=masks[i])
+            counts[i] = np.count_nonzero(masks[i])
+        big = int(np.argmax(counts))
+        np.matmul(Z, W[big], out=S)
+        for i in range(N):
+            cnt = int(counts[i])
+            if i != big and cnt:
+                ix = np.flatnonzero(masks[i])
+                np.take(prev, ix, axis=0, out=gathered[:cnt], mode="clip")  # "raise" would buffer the copy
+                np.matmul(gathered[:cnt, :d], W[i], out=product[:cnt])
+                S[ix] = product[:cnt]
+        e = S[:, d:]
+        if observe is not None:
+            observe(k, e)
+        for j in range(p):
+            np.abs(e[:, j], out=ae[j])
+        np.maximum(peak, ae, out=peak)
+        mk[:] = ae[0]
+        for j in range(1, p):  # a loop over the few outputs beats a reduction along a short axis
+            np.maximum(mk, ae[j], out=mk)
+        np.greater(mk, peak_all, out=mask)
+        np.copyto(peak_k, k, where=mask)
+        np.maximum(peak_all, mk, out=peak_all)
+        np.greater_equal(mk, tol, out=mask)
+        np.copyto(last_above, k, where=mask)
+        if envelope_window is not None:
+            np.maximum(wmax, mk, out=wmax)
+            if (k + 1) % envelope_window == 0 or k == K - 1:
+                hist[k // envelope_window] += np.bincount(_envelope_bins(wmax, bins), minlength=ENVELOPE_BINS)
+                wmax[:] = 0.0
+    settle = np.where(last_above == K - 1, -1, last_above + 1)
+    return BatchMetrics(peak_abs_error=peak.T.copy(), peak_sample=peak_k, final_abs_error=ae.T.copy(),
+                        settling_sample=settle,
+                        x_norm_initial=np.sqrt(np.einsum("ij,ij->i", z0[:, :n], z0[:, :n])),
+                        x_norm_peak=np.sqrt(x2_peak), envelope=hist if envelope_window is not None else None)
+
+
+def simulate_batch(loop, z0, sigma):
+    """The errors of every run, ``(B, K, p)``, and the metrics: :func:`run_batch` with a recorder."""
+    z0 = np.array(z0, dtype=np.float64, ndmin=2)
+    sigma = np.asarray(sigma, dtype=np.int64)
+    sigma = sigma.reshape(1, -1) if sigma.ndim == 1 else sigma
+    trace = np.empty((z0.shape[0], sigma.shape[1], loop.p))
+
+    def record(k, e):
+        trace[:, k] = e
+
+    metrics = run_batch(loop, z0, sigma, observe=record)
+    return trace, metrics

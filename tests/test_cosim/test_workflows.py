@@ -1,0 +1,104 @@
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cosim import read_csv, simulate_closed_loop
+from cosim.cli import parse_sigma_text
+from cosim.workflows import OUTPUT_FILES, reproduce
+from plant_fmu import SwregError
+
+
+def swreg(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro") / "out"
+    r = swreg("reproduce", "--out", out)
+    assert r.returncode == 0, r.stderr
+    return out, r.stdout
+
+
+def test_reproduce_writes_everything(reproduced, example_spec, example_design):
+    out, stdout = reproduced
+    for name in OUTPUT_FILES:
+        assert (out / name).is_file(), name
+    assert "certified" in stdout and "condition (i)" in stdout
+    with (out / "results.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time", "sigma", "e[1]", "e[2]", "y[1]", "y[2]", "r[1]", "r[2]", "u[1]", "u[2]", "u[3]"]
+    assert len(rows) == 101
+    res = read_csv(out / "results.csv")
+    np.testing.assert_allclose(res.time, 0.1 * np.arange(100), rtol=0, atol=1e-12)
+    assert list(res.sigma[[0, 29, 30, 69, 70, 99]]) == [1, 1, 2, 2, 1, 1]
+    # the CSV equals an independent numpy simulation of the design written next to it
+    from regulator_fmu import load_design
+
+    design = load_design(out / "design.json")
+    ref = simulate_closed_loop(design.spec, design)
+    assert res.max_abs_difference(ref) < 1e-12
+    assert np.abs(res.e[-1]).max() < 1e-6 * np.abs(res.e[0]).max()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["verification"]["certified"] and summary["cosim_vs_numpy_max_deviation"] < 1e-12
+    assert (out / "error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_reproduce_refuses_existing_folder(reproduced):
+    out, _ = reproduced
+    before = (out / "results.csv").read_text()
+    r = swreg("reproduce", "--out", out)
+    assert r.returncode == 2 and "not empty" in r.stderr
+    assert (out / "results.csv").read_text() == before
+
+
+def test_reproduce_force_keeps_other_files(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    res = reproduce(out, force=True, xg0=[2.0, 0.0, 1.0, 0.0], progress=False)
+    assert (out / "mine.txt").read_text() == "keep me"
+    assert res.deviation < 1e-12
+    np.testing.assert_array_equal(res.results.r[0], [2.0, 1.0])  # the initial state given here was used
+    assert not [p for p in out.iterdir() if p.name.startswith(".swreg-")]  # no staging left behind
+
+
+def test_reproduce_initial_state_options(tmp_path):
+    r = swreg("reproduce", "--out", tmp_path / "o", "--xg0", "0,0.1,0,0", "--x0", "1,0,0,0,0,0")
+    assert r.returncode == 0, r.stderr
+    res = read_csv(tmp_path / "o" / "results.csv")
+    assert res.r[0].tolist() == [0.0, 0.0] and res.r[1].tolist() == pytest.approx([0.1, 0.0])
+    r = swreg("reproduce", "--out", tmp_path / "p", "--xg0", "1,2")
+    assert r.returncode == 2 and "vector xg0 has 2 entries; expected 4" in r.stderr
+
+
+def test_export_and_simulate(tmp_path, reproduced):
+    out, _ = reproduced
+    r = swreg("export", out / "design.json", "--out", tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = swreg("simulate", tmp_path / "plant.fmu", tmp_path / "regulator.fmu", "--sigma", "1x30,2x40,1x30",
+              "-o", tmp_path / "sim.csv")
+    assert r.returncode == 0, r.stderr
+    assert read_csv(tmp_path / "sim.csv").max_abs_difference(read_csv(out / "results.csv")) == 0.0
+    r = swreg("simulate", tmp_path / "plant.fmu", tmp_path / "regulator.fmu", "-o", tmp_path / "sim.csv")
+    assert r.returncode == 2 and "exists already" in r.stderr
+    r = swreg("simulate", tmp_path / "plant.fmu", tmp_path / "regulator.fmu", "--sigma", "1,2,5")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == "swreg: error: sigma at sample 2 is 5, outside the modes 1..2 of plant.fmu"
+    r = swreg("export", out / "design.json", "--out", tmp_path)
+    assert r.returncode == 2 and "exists already" in r.stderr
+
+
+def test_sigma_text_forms():
+    assert parse_sigma_text("1,2,2") == [1, 2, 2]
+    assert parse_sigma_text("1x2,2x1") == [1, 1, 2]
+    assert parse_sigma_text("schedule:0=1,2=2", samples=4) == [1, 1, 2, 2]
+    with pytest.raises(SwregError, match="needs --samples"):
+        parse_sigma_text("schedule:0=1")
+    with pytest.raises(SwregError, match="cannot read"):
+        parse_sigma_text("one,two")

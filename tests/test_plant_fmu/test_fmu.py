@@ -1,0 +1,670 @@
+"""The plant and regulator FMUs: validity, semantics, faults, several instances, self-containment."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import venv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import simulate_closed_loop
+from cosim.master import FMUInstance, cosimulate
+from plant_fmu import FMUError, SimulationError
+from plant_fmu.models.plant import build_plant_fmu
+from regulator_fmu.models.regulator import build_regulator_fmu
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory, example_spec, example_design, backend):
+    d = tmp_path_factory.mktemp(f"fmus_{backend}")
+    plant = build_plant_fmu(example_spec, d / "plant.fmu", backend=backend)
+    reg = build_regulator_fmu(example_design, d / "regulator.fmu", backend=backend)
+    return plant, reg
+
+
+def _status(call, *args):
+    """The FMI status of an fmpy call: 0 (OK), or the status of the FMICallException it raised."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        call(*args)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def _logged(inst, status, text):
+    return any(s == status and text in m for s, m in inst.log)
+
+
+def test_fmpy_validate_finds_no_problems(fmus):
+    from fmpy.validation import validate_fmu
+
+    for path in fmus:
+        assert validate_fmu(str(path)) == []
+
+
+def test_model_description(fmus):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmus[0]))
+    names = [v.name for v in md.modelVariables]
+    assert names[:4] == ["u[1]", "u[2]", "u[3]", "sigma"]
+    assert {"e[1]", "e[2]", "y[1]", "r[2]", "x0[6]", "xg0[4]", "Ts"} <= set(names)
+    assert all(v.description for v in md.modelVariables)
+    sigma = next(v for v in md.modelVariables if v.name == "sigma")
+    assert sigma.type == "Integer" and sigma.variability == "discrete"
+    assert float(md.defaultExperiment.stepSize) == 0.1 and float(md.defaultExperiment.stopTime) == pytest.approx(10.0)
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md.outputs}
+    assert deps["e[1]"] == ["sigma"]  # no feedthrough from u
+    md_r = read_model_description(str(fmus[1]))
+    deps = {o.variable.name: [d.name for d in o.dependencies] for o in md_r.outputs}
+    assert deps["u[1]"] == ["sigma"]  # K = 0: u depends on the state and sigma only
+
+
+def test_refuses_to_overwrite(fmus, example_spec):
+    before = fmus[0].read_bytes()
+    with pytest.raises(FMUError, match="exists already"):
+        build_plant_fmu(example_spec, fmus[0])
+    assert fmus[0].read_bytes() == before
+
+
+def test_cosimulation_equals_numpy(fmus, example_spec, example_design):
+    res = cosimulate(*fmus, example_spec.experiment.sigma)
+    ref = simulate_closed_loop(example_spec, example_design)
+    assert len(res) == 100 and res.time[-1] == pytest.approx(9.9, abs=1e-12)
+    assert res.max_abs_difference(ref) < 1e-12
+    assert np.abs(res.e[-1]).max() < 1e-6
+
+
+def test_cosimulation_random_signal_and_states(fmus, example_spec, example_design):
+    rng = np.random.default_rng(7)
+    sigma = rng.integers(1, 3, size=150)
+    x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
+    res = cosimulate(*fmus, sigma, x0=x0, xg0=xg0, xr0=xr0)
+    ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
+    assert res.max_abs_difference(ref) < 1e-12
+
+
+def test_multi_sample_step_holds_inputs(fmus, example_spec):
+    """One doStep of 3 Ts = three samples with u and sigma held."""
+    inst = FMUInstance(fmus[0], "p").open().initialize()
+    try:
+        f = inst.fmu
+        u = [0.3, -0.2, 0.1]
+        f.setReal(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
+        f.setInteger(inst.refs(["sigma"]), [2])
+        f.doStep(0.0, 0.3)
+        mo = example_spec.mode(2)
+        x, xg = example_spec.initial_state()[:2]
+        for _ in range(3):
+            x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
+        got = f.getReal(inst.refs(["e[1]", "e[2]"]))
+        np.testing.assert_allclose(got, mo.Eg @ xg - mo.C @ x, rtol=0, atol=1e-13)
+    finally:
+        inst.close()
+
+
+def _initialized(path, name="x"):
+    return FMUInstance(path, name).open().initialize()
+
+
+@pytest.mark.parametrize("h", [0.15, 0.0, -0.1, float("nan"), float("inf"), -float("inf"), 1e300])
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_bad_step_size(fmus, which, h):
+    inst = _initialized(fmus[which])
+    try:
+        for _ in range(3):  # repeated refusals leave the instance alive (pythonfmu used to segfault here)
+            assert _status(inst.fmu.doStep, 0.0, h) == 2  # fmi2Discard: the step was refused
+        assert _logged(inst, "DISCARD", "not a positive multiple of the sampling time")
+        inst.fmu.doStep(0.0, 0.1)  # the instance is still usable
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("bad_sigma", [0, 3])
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_sigma_outside_modes(fmus, which, bad_sigma):
+    inst = _initialized(fmus[which])
+    try:
+        inst.fmu.setInteger(inst.refs(["sigma"]), [bad_sigma])
+        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
+        assert _logged(inst, "DISCARD", f"sigma = {bad_sigma} is outside the modes 1..2")
+        inst.fmu.setInteger(inst.refs(["sigma"]), [1])
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "u[2]"), (1, "e[1]")])
+def test_fault_nan_input(fmus, which, var):
+    inst = _initialized(fmus[which])
+    try:
+        inst.fmu.setReal(inst.refs([var]), [float("nan")])
+        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
+        assert _logged(inst, "DISCARD", f"non-finite input {var} = nan")
+        inst.fmu.setReal(inst.refs([var]), [0.0])
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+def test_master_reports_fmu_messages(fmus):
+    with pytest.raises(SimulationError, match=r"at sample 2.*sigma = 3 is outside the modes 1\.\.2"):
+        cosimulate(*fmus, [1, 1, 3, 1])
+
+
+def test_master_interface_errors(tmp_path, fmus):
+    with pytest.raises(FMUError, match="does not exist"):
+        cosimulate(tmp_path / "none.fmu", fmus[1], [1])
+    with pytest.raises(SimulationError, match="does not have the plant interface"):
+        cosimulate(fmus[1], fmus[0], [1])
+
+
+def test_reset_and_state(fmus):
+    inst = _initialized(fmus[0])
+    try:
+        f = inst.fmu
+        e_ref = inst.refs(["e[1]", "e[2]"])
+        f.setReal(inst.refs(["u[1]"]), [0.5])
+        for k in range(5):
+            f.doStep(0.1 * k, 0.1)
+        state = f.getFMUstate()
+        blob = f.serializeFMUstate(state)
+        later = []
+        for k in range(5, 9):
+            f.doStep(0.1 * k, 0.1)
+            later.append(f.getReal(e_ref))
+        f.setFMUstate(state)
+        again = []
+        for k in range(5, 9):
+            f.doStep(0.1 * k, 0.1)
+            again.append(f.getReal(e_ref))
+        assert again == later
+        restored = f.deSerializeFMUstate(blob)
+        f.setFMUstate(restored)
+        f.doStep(0.5, 0.1)
+        assert f.getReal(e_ref) == later[0]
+        f.freeFMUstate(state)
+        f.freeFMUstate(restored)
+        # reset returns to the initial state
+        f.reset()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        assert f.getReal(e_ref) == [1.0, -0.5]
+    finally:
+        inst.close()
+
+
+def test_two_plants_two_regulators_in_one_process(tmp_path, example_spec, example_design):
+    """Independent instances, also of a second, different plant loaded in the same process."""
+    from helpers.systems import random_solvable_spec
+    from regulator_fmu import synthesize
+
+    other = random_solvable_spec(4, 2, 1, 3, seed=3)
+    other_design = synthesize(other)
+    reg2 = build_regulator_fmu(other_design, tmp_path / "reg2.fmu")  # regulator first: order does not matter
+    plant2 = build_plant_fmu(other, tmp_path / "plant2.fmu")
+    plant1 = build_plant_fmu(example_spec, tmp_path / "plant1.fmu")
+    reg1 = build_regulator_fmu(example_design, tmp_path / "reg1.fmu")
+    rng = np.random.default_rng(1)
+    runs = []
+    for spec, design, plant, reg in ((example_spec, example_design, plant1, reg1),
+                                     (other, other_design, plant2, reg2),
+                                     (example_spec, example_design, plant1, reg1)):
+        x0 = rng.standard_normal(spec.n)
+        runs.append((spec, design, plant, reg, x0, rng.integers(1, spec.n_modes + 1, size=40)))
+    # all six instances alive at once, stepped in an interleaved order
+    insts = []
+    try:
+        for _, _, plant, reg, x0, _ in runs:
+            r = _initialized(reg, f"r{len(insts)}")
+            p = FMUInstance(plant, f"p{len(insts)}").open().initialize(
+                0.0, {f"x0[{j + 1}]": v for j, v in enumerate(x0)})
+            insts.append((p, r))
+        outs = [[] for _ in runs]
+        for k in range(40):
+            for idx, ((spec, _, _, _, _, sigma), (p, r)) in enumerate(zip(runs, insts)):
+                s = [int(sigma[k])]
+                p.fmu.setInteger(p.refs(["sigma"]), s)
+                r.fmu.setInteger(r.refs(["sigma"]), s)
+                e = p.fmu.getReal(p.refs([f"e[{j + 1}]" for j in range(spec.p)]))
+                r.fmu.setReal(r.refs([f"e[{j + 1}]" for j in range(spec.p)]), e)
+                u = r.fmu.getReal(r.refs([f"u[{j + 1}]" for j in range(spec.m)]))
+                p.fmu.setReal(p.refs([f"u[{j + 1}]" for j in range(spec.m)]), u)
+                outs[idx].append(e)
+                p.fmu.doStep(0.1 * k, 0.1)
+                r.fmu.doStep(0.1 * k, 0.1)
+    finally:
+        for p, r in insts:
+            p.close()
+            r.close()
+    for (spec, design, _, _, x0, sigma), got in zip(runs, outs):
+        ref = simulate_closed_loop(spec, design, sigma, x0=x0)
+        np.testing.assert_allclose(np.array(got), ref.e, rtol=0, atol=1e-12)
+
+
+def test_fmpy_simulate_cli(fmus, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmus[0]), "--output-file",
+                        str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "out.csv").read_text().strip().splitlines()
+    assert rows[0].startswith('"time","e[1]"') and len(rows) == 102  # header + t = 0 .. 10 s
+
+
+ISOLATED = textwrap.dedent("""
+    import importlib.util, json, sys
+    for name in ("plant_fmu", "regulator_fmu", "cosim", "pythonfmu", "scipy", "cvxpy"):
+        assert importlib.util.find_spec(name) is None, name + " must not be importable here"
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def open_fmu(path, name):
+        md = read_model_description(path)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        return f, vr
+
+    sigma = json.loads(sys.argv[1])
+    plant, pv = open_fmu("plant.fmu", "plant")
+    reg, rv = open_fmu("regulator.fmu", "regulator")
+    errors = []
+    for k, s in enumerate(sigma):
+        plant.setInteger([pv["sigma"]], [s])
+        reg.setInteger([rv["sigma"]], [s])
+        e = plant.getReal([pv["e[1]"], pv["e[2]"]])
+        reg.setReal([rv["e[1]"], rv["e[2]"]], e)
+        u = reg.getReal([rv["u[1]"], rv["u[2]"], rv["u[3]"]])
+        plant.setReal([pv["u[1]"], pv["u[2]"], pv["u[3]"]], u)
+        errors.append(e)
+        plant.doStep(0.1 * k, 0.1)
+        reg.doStep(0.1 * k, 0.1)
+    for f in (plant, reg):
+        f.terminate()
+        f.freeInstance()
+    print(json.dumps(errors), flush=True)
+    if sys.argv[2] == "pythonfmu":
+        # pythonfmu's C++ layer has a rare heap corruption at interpreter shutdown ("corrupted double-linked
+        # list", seen once in about a hundred runs; issue 7): not what this test checks, so leave without it
+        import os
+        os._exit(0)
+""")
+
+
+def test_fmus_are_self_contained(tmp_path, fmus, example_spec, example_design, backend):
+    """The FMUs copied to an empty folder, stepped in a fresh venv with only fmpy and numpy."""
+    import fmpy
+    import numpy
+
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(with_pip=False, system_site_packages=False).create(env_dir)
+    python = env_dir / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    host = Path(numpy.__file__).resolve().parents[1]
+    import attr
+    import lxml
+
+    for mod in (numpy, fmpy, lxml, attr):  # fmpy with its own dependencies, nothing else
+        src = Path(mod.__file__).resolve().parent
+        os.symlink(src, site / src.name)
+    for extra in ("numpy.libs", "attrs"):
+        if (host / extra).exists():
+            os.symlink(host / extra, site / extra)
+    work = tmp_path / "empty"
+    work.mkdir()
+    for path in fmus:
+        shutil.copy2(path, work / path.name)
+    sigma = example_spec.experiment.sigma.tolist()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    r = subprocess.run([str(python), "-I", "-c", ISOLATED, json.dumps(sigma), backend], cwd=work, capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = np.array(json.loads(r.stdout.strip().splitlines()[-1]))
+    ref = simulate_closed_loop(example_spec, example_design)
+    np.testing.assert_allclose(got, ref.e, rtol=0, atol=1e-12)
+
+
+# --- faults of the FMI calling sequence and of parameters: logged, answered, never fatal -------------
+
+#: what a refused set returns: the native FMUs answer fmi2Error; pythonfmu cannot return a status from a
+#: Python setter (an exception would be fmi2Fatal), so its slaves log the error and ignore the value
+REFUSED_SET = {"native": 3, "pythonfmu": 0}
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_step_before_initialization_and_after_terminate(fmus, which, backend):
+    inst = FMUInstance(fmus[which], "early").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        assert _status(inst.fmu.doStep, 0.0, 0.1) >= 2
+        assert any(s in ("ERROR", "DISCARD") and "fmi2ExitInitializationMode" in m for s, m in inst.log)
+        inst.fmu.enterInitializationMode()
+        inst.fmu.exitInitializationMode()
+        inst._initialized = True
+        inst.fmu.doStep(0.0, 0.1)
+        inst.fmu.terminate()
+        inst._initialized = False
+        inst.log.clear()
+        assert _status(inst.fmu.doStep, 0.1, 0.1) in ((3,) if backend == "native" else (2, 3))
+        assert any(s in ("ERROR", "DISCARD") and "fmi2Terminate" in m for s, m in inst.log)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "Ts"), (0, "e[1]"), (1, "Ts"), (1, "u[2]")])
+def test_fault_set_of_a_variable_that_is_not_settable(fmus, which, var, backend):
+    inst = _initialized(fmus[which])
+    try:
+        before = inst.fmu.getReal(inst.refs([var]))
+        assert _status(inst.fmu.setReal, inst.refs([var]), [0.5]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", f"{var} is ")
+        assert inst.fmu.getReal(inst.refs([var])) == before
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which,var", [(0, "x0[2]"), (0, "xg0[1]"), (1, "xr0[3]")])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_fault_non_finite_initial_state(fmus, which, var, bad, backend):
+    inst = FMUInstance(fmus[which], "nan0").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst._initialized = True
+        assert _status(inst.fmu.setReal, inst.refs([var]), [bad]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "initial states must be finite")
+        inst.fmu.exitInitializationMode()
+        assert np.isfinite(inst.fmu.getReal(inst.refs([var]))[0])
+        inst.fmu.doStep(0.0, 0.1)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_fault_sigma_when_unset_out_of_range(fmus, which, backend):
+    inst = FMUInstance(fmus[which], "unset").open()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.fmu.enterInitializationMode()
+        inst._initialized = True
+        ref = inst.refs(["sigma_when_unset"])
+        assert _status(inst.fmu.setInteger, ref, [5]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
+        inst.fmu.setInteger(ref, [2])
+        inst.fmu.exitInitializationMode()
+        inst.fmu.setInteger(inst.refs(["sigma"]), [0])
+        inst.fmu.doStep(0.0, 0.1)  # sigma = 0 runs in mode 2
+    finally:
+        inst.close()
+
+
+def test_fault_parameter_set_after_initialization(fmus, backend):
+    inst = _initialized(fmus[0])
+    try:
+        before = inst.fmu.getReal(inst.refs(["x0[1]"]))
+        assert _status(inst.fmu.setReal, inst.refs(["x0[1]"]), [3.0]) == REFUSED_SET[backend]
+        assert _logged(inst, "ERROR", "fixed parameter")
+        assert inst.fmu.getReal(inst.refs(["x0[1]"])) == before
+    finally:
+        inst.close()
+
+
+def test_status_queries(fmus, backend):
+    """fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated) answer with a value."""
+    if backend == "pythonfmu":
+        pytest.skip("pythonfmu's C++ layer answers OK without writing the value (not ours to fix)")
+    from fmpy.fmi2 import fmi2LastSuccessfulTime, fmi2Terminated
+
+    inst = _initialized(fmus[0])
+    try:
+        for k in range(3):
+            inst.fmu.doStep(0.1 * k, 0.1)
+        assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(0.3, abs=1e-15)
+        assert inst.fmu.getBooleanStatus(fmi2Terminated) is False or inst.fmu.getBooleanStatus(fmi2Terminated) == 0
+    finally:
+        inst.close()
+
+
+def test_fifty_instances_interleaved(tmp_path, example_spec, example_design, backend):
+    """25 plants and 25 regulators alive at once, stepped interleaved, each equal to its numpy reference."""
+    plant = build_plant_fmu(example_spec, tmp_path / "p.fmu", backend=backend)
+    reg = build_regulator_fmu(example_design, tmp_path / "r.fmu", backend=backend)
+    rng = np.random.default_rng(11)
+    K, loops = 25, []
+    try:
+        for idx in range(25):
+            x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
+            p = FMUInstance(plant, f"p{idx}").open().initialize(
+                0.0, {**{f"x0[{j + 1}]": v for j, v in enumerate(x0)},
+                      **{f"xg0[{j + 1}]": v for j, v in enumerate(xg0)}})
+            r = FMUInstance(reg, f"r{idx}").open().initialize(0.0, {f"xr0[{j + 1}]": v for j, v in enumerate(xr0)})
+            loops.append((p, r, rng.integers(1, 3, size=K), (x0, xg0, xr0), []))
+        for k in range(K):
+            for p, r, sigma, _, got in loops:
+                s = [int(sigma[k])]
+                p.fmu.setInteger(p.refs(["sigma"]), s)
+                r.fmu.setInteger(r.refs(["sigma"]), s)
+                e = p.fmu.getReal(p.refs(["e[1]", "e[2]"]))
+                r.fmu.setReal(r.refs(["e[1]", "e[2]"]), e)
+                p.fmu.setReal(p.refs(["u[1]", "u[2]", "u[3]"]), r.fmu.getReal(r.refs(["u[1]", "u[2]", "u[3]"])))
+                got.append(e)
+                p.fmu.doStep(0.1 * k, 0.1)
+                r.fmu.doStep(0.1 * k, 0.1)
+    finally:
+        for p, r, *_ in loops:
+            p.close()
+            r.close()
+    for _, _, sigma, (x0, xg0, xr0), got in loops:
+        ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
+        np.testing.assert_allclose(np.array(got), ref.e, rtol=0, atol=1e-12)
+
+
+# --- native only: what the binary needs, and a rebuild from sources ---------------------------------
+
+def _native_only(backend):
+    if backend != "native":
+        pytest.skip("native backend only")
+
+
+def test_native_binary_needs_only_libc_and_libm(fmus, backend, tmp_path):
+    _native_only(backend)
+    import zipfile
+
+    nm, readelf = shutil.which("nm"), shutil.which("readelf")
+    if not nm or not readelf:
+        pytest.skip("needs binutils (nm, readelf)")
+    for path in fmus:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            assert len(so) == 1
+            target = tmp_path / Path(so[0]).name
+            target.write_bytes(z.read(so[0]))
+        undefined = subprocess.run([nm, "-D", "--undefined-only", str(target)], capture_output=True, text=True,
+                                   check=True).stdout
+        assert "Py" not in undefined and "python" not in undefined.lower()
+        needed = [line.split("[")[1].rstrip("]") for line in subprocess.run(
+            [readelf, "-d", str(target)], capture_output=True, text=True, check=True).stdout.splitlines()
+            if "(NEEDED)" in line]
+        assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
+        defined = subprocess.run([nm, "-D", "--defined-only", str(target)], capture_output=True, text=True,
+                                 check=True).stdout.split()
+        assert "fmi2DoStep" in defined and "model_step" not in defined  # internals are hidden
+        assert {f"sources/{n}" for n in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
+                                          "buildDescription.xml", "fmi2_glue.c", "model_data.c", "swreg_switched.h",
+                                          "model_config.h", "swreg_model.h")} <= set(names)
+
+
+def test_native_sources_compile_without_warnings(fmus, backend, tmp_path):
+    _native_only(backend)
+    import zipfile
+
+    from plant_fmu.fmi.native import compile_flags, find_compiler
+
+    for path in fmus:
+        src = tmp_path / path.stem
+        with zipfile.ZipFile(path) as z:
+            z.extractall(src)
+        files = sorted(str(f) for f in (src / "sources").glob("*.c"))
+        r = subprocess.run(find_compiler() + compile_flags() + ["-Wpedantic", "-Werror", "-I", str(src / "sources"),
+                                                                "-o", str(tmp_path / "x.so")] + files + ["-lm"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+
+
+def test_native_rebuild_from_sources_with_fmpy(fmus, backend, tmp_path, example_spec, example_design, monkeypatch):
+    """fmpy.build.build_platform_binary (CMake) rebuilds the binaries from sources/; same results."""
+    _native_only(backend)
+    import zipfile
+
+    if shutil.which("cmake") is None and not (Path(sys.executable).parent / "cmake").exists():
+        pytest.skip("needs cmake")
+    from fmpy.build import build_platform_binary
+
+    monkeypatch.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", ""))
+    rebuilt = []
+    for path in fmus:
+        unzip = tmp_path / f"{path.stem}_src"
+        with zipfile.ZipFile(path) as z:
+            z.extractall(unzip)
+        so = next((unzip / "binaries" / "linux64").glob("*.so"))
+        so.unlink()
+        (tmp_path / f"{path.stem}_build").mkdir()
+        build_platform_binary(unzip, build_dir=tmp_path / f"{path.stem}_build")
+        assert so.is_file()
+        out = tmp_path / f"{path.stem}_rebuilt.fmu"
+        with zipfile.ZipFile(out, "w") as z:
+            for f in sorted(unzip.rglob("*")):
+                if f.is_file():
+                    z.write(f, f.relative_to(unzip).as_posix())
+        rebuilt.append(out)
+    res = cosimulate(*rebuilt, example_spec.experiment.sigma)
+    assert res.max_abs_difference(simulate_closed_loop(example_spec, example_design)) < 1e-12
+
+
+def test_native_guid_derives_from_content(tmp_path, example_spec, backend):
+    _native_only(backend)
+    from fmpy import read_model_description
+
+    a = build_plant_fmu(example_spec, tmp_path / "a.fmu")
+    b = build_plant_fmu(example_spec, tmp_path / "b.fmu")
+    c = build_plant_fmu(example_spec, tmp_path / "c.fmu", x0=np.ones(6))
+    guids = [read_model_description(str(p)).guid for p in (a, b, c)]
+    assert guids[0] == guids[1] != guids[2]
+
+
+def test_no_compiler_is_a_one_line_error(tmp_path, example_spec, monkeypatch):
+    from plant_fmu.fmi.native import find_compiler
+
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(FMUError, match="--backend pythonfmu needs no compiler"):
+        find_compiler()
+    monkeypatch.delenv("CC")
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(FMUError, match="no C compiler found.*'--backend pythonfmu' needs none"):
+        build_plant_fmu(example_spec, tmp_path / "p.fmu")
+    assert not (tmp_path / "p.fmu").exists()
+
+
+def test_fast_loop_equals_fmpy_wrappers_to_the_bit(fmus, example_spec):
+    """The master's prepared-buffer loop and the same loop through fmpy's logging wrappers give identical bits,
+    and the logged calls follow the documented order per sample."""
+    rng = np.random.default_rng(5)
+    sigma = rng.integers(1, 3, size=60)
+    calls = []
+    fast = cosimulate(*fmus, sigma)
+    logged = cosimulate(*fmus, sigma, fmi_call_logger=calls.append)
+    for col in ("time", "sigma", "e", "y", "r", "u"):
+        assert np.array_equal(getattr(fast, col), getattr(logged, col)), col
+    loop = [c.split("(")[0] for c in calls if c.split("(")[0] in ("fmi2SetInteger", "fmi2GetReal", "fmi2SetReal",
+                                                                   "fmi2DoStep")]
+    per_sample = ["fmi2SetInteger", "fmi2SetInteger", "fmi2GetReal", "fmi2SetReal", "fmi2GetReal", "fmi2SetReal",
+                  "fmi2DoStep", "fmi2DoStep"]
+    assert loop[-8 * 60:] == per_sample * 60
+
+
+def test_pythonfmu_modules_are_versioned(tmp_path, example_spec, example_design, monkeypatch):
+    """pythonfmu FMUs of two swreg versions share one process: each runs its own, versioned modules."""
+    import plant_fmu
+    from plant_fmu.fmi.pythonfmu_backend import module_names
+
+    old = build_plant_fmu(example_spec, tmp_path / "old.fmu", backend="pythonfmu")
+    monkeypatch.setattr(plant_fmu, "__version__", "9.9.9")
+    assert module_names("plant") == ("swreg_v9_9_9_plant", "swreg_v9_9_9_base")
+    new = build_plant_fmu(example_spec, tmp_path / "new.fmu", backend="pythonfmu")
+    reg = build_regulator_fmu(example_design, tmp_path / "reg.fmu", backend="pythonfmu")
+    monkeypatch.undo()
+    ref = simulate_closed_loop(example_spec, example_design)
+    for plant in (old, new):
+        assert cosimulate(plant, reg, example_spec.experiment.sigma).max_abs_difference(ref) < 1e-12
+    assert {"swreg_v9_9_9_plant", "swreg_v9_9_9_base", f"swreg_v{plant_fmu.__version__.replace('.', '_')}_plant"} \
+        <= set(sys.modules)
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
+    """tests/c/fault_host.c drives the native FMU through wrong calls and bad arguments (wrong GUID, calls in the
+    wrong state, non-settable variables, bad step sizes, NaN, corrupt FMU states): each answered with the expected
+    status and a logged message; under valgrind (when installed) with no memory error."""
+    _native_only(backend)
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from plant_fmu.fmi.native import find_compiler
+
+    unzip = tmp_path / "fmu"
+    with zipfile.ZipFile(fmus[which]) as z:
+        z.extractall(unzip)
+    md = read_model_description(str(fmus[which]))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    names = (("u[1]", "e[1]", "x0[1]", "Ts") if which == 0 else ("e[1]", "u[1]", "xr0[1]", "Ts"))
+    exe = tmp_path / "fault_host"
+    r = subprocess.run(find_compiler() + ["-Wall", "-Wextra", "-Werror", "-g", "-I", str(unzip / "sources"), "-o",
+                                          str(exe), str(Path(__file__).parents[1] / "c" / "fault_host.c"), "-ldl", "-lm"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    cmd = [str(exe), str(unzip), md.coSimulation.modelIdentifier, md.guid] + [str(vr[n]) for n in names]
+    if shutil.which("valgrind"):
+        cmd = ["valgrind", "-q", "--error-exitcode=9"] + cmd
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("\nok ") >= 30 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")
+
+
+def test_cli_backend_choices_are_the_backends():
+    """The CLI spells the backends out (its start-up imports nothing of swreg); they must be the real ones."""
+    from cosim.cli import build_parser
+    from plant_fmu.fmi import BACKENDS, DEFAULT_BACKEND
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for cmd in ("export", "reproduce"):
+        opt = next(a for a in sub.choices[cmd]._actions if a.dest == "backend")
+        assert tuple(opt.choices) == BACKENDS and opt.default == DEFAULT_BACKEND
+
+
+def test_exact_coupling_does_not_warn_for_swreg_fmus(fmus):
+    """Both backends' FMUs are recognised as swreg's (generationTool, or PythonFMU with author swreg)."""
+    import warnings
+
+    from fmpy import read_model_description
+
+    from cosim.master import is_swreg_fmu
+
+    assert all(is_swreg_fmu(read_model_description(str(path))) for path in fmus)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cosimulate(*fmus, [1, 2, 1], coupling="exact")
