@@ -12,7 +12,7 @@ import pytest
 
 from cosim import simulate_closed_loop
 from cosim.master import ExactCouplingWarning, cosimulate
-from cosim.master.fmi3 import FMU3Instance
+from cosim.master import FMI3Instance as FMU3Instance
 from cosim.reference.couplings import jacobi_transfer_model, step_mode_open_loop
 from plant_fmu import FMUError, SimulationError
 from plant_fmu.models.plant import build_plant_fmu
