@@ -132,17 +132,14 @@ def cmd_verify(args, out):
 def _simulate_libcosim(args, sigma):
     import tempfile
 
-    from fmpy import read_model_description
-
+    from plant_fmu.fmi.describe import describe_fmu
     from plant_fmu.models.switching import build_switching_fmu
 
     from cosim.interop.libcosim import run_fmus_libcosim
-    from plant_fmu.fmi.interface import groups_of
 
-    md = read_model_description(str(args.plant))
-    groups = groups_of(v.name for v in md.modelVariables)
-    p, m = len(groups.get("e", [])), len(groups.get("u", []))
-    ts = float(md.defaultExperiment.stepSize)
+    md = describe_fmu(args.plant)
+    p, m = md.count("e"), md.count("u")
+    ts = float(md.step_size)
     with tempfile.TemporaryDirectory() as tmp:
         sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
         return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
@@ -465,19 +462,14 @@ def cmd_export(args, out):
 
 def _interface_counts(path):
     """``(p, m)``: the numbers of ``e[..]`` outputs and ``u[..]`` inputs of a plant FMU (0, 0 if unreadable)."""
-    import zipfile
-    from xml.etree import ElementTree as ET
-
-    from cosim.master import indexed_count
+    from plant_fmu.errors import FMUError
+    from plant_fmu.fmi.describe import describe_fmu
 
     try:
-        with zipfile.ZipFile(path) as z:
-            root = ET.fromstring(z.read("modelDescription.xml"))
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        md = describe_fmu(path)
+    except FMUError:
         return 0, 0
-    variables = root.find("ModelVariables")
-    names = [v.get("name") for v in (variables if variables is not None else [])]  # FMI 2.0 and 3.0 alike
-    return indexed_count(names, "e"), indexed_count(names, "u")
+    return md.count("e"), md.count("u")
 
 
 def _simulation_sigma(args, out):

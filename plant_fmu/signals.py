@@ -18,12 +18,10 @@ machine has (:func:`check_samples`), so a typo such as ``--samples
 
 import numbers
 import os
-import zipfile
-from pathlib import Path
 
 import numpy as np
 
-from .errors import SpecError
+from .errors import FMUError, SpecError
 
 __all__ = [
     "as_sigma",
@@ -313,27 +311,9 @@ def fmu_mode_count(path):
     Read from the declared ``max`` of the Integer input ``sigma`` (swreg's
     FMUs of either backend declare ``min="0" max="N"``).
     """
-    path = Path(path)
-    try:
-        with zipfile.ZipFile(path) as z:
-            xml = z.read("modelDescription.xml")
-    except (OSError, zipfile.BadZipFile, KeyError):
-        return None
-    from xml.etree import ElementTree as ET
+    from .fmi.describe import describe_fmu
 
     try:
-        root = ET.fromstring(xml)
-    except ET.ParseError:
+        return describe_fmu(path).n_modes
+    except FMUError:
         return None
-    for var in root.iter():
-        if var.get("name") != "sigma":
-            continue
-        # FMI 2.0: <ScalarVariable name="sigma"><Integer max=".."/>; FMI 3.0: <Int32 name="sigma" max=".."/>
-        typed = var.find("Integer") if var.tag == "ScalarVariable" else var
-        if typed is not None and typed.get("max") is not None:
-            try:
-                return int(typed.get("max"))
-            except ValueError:
-                return None
-    return None
-    return None

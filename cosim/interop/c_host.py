@@ -28,22 +28,21 @@ def write_host_config(plant_fmu, regulator_fmu, sigma, workdir, timing=False):
     (with ``timing``: only the last sample, then ``ns_per_sample X``, the
     closed loop's wall time per sample, measured inside the host).
     """
-    from fmpy import read_model_description
+    from plant_fmu.fmi.describe import describe_fmu
 
     workdir = Path(workdir)
     lines = []
     refs = {}
     for role, path in (("plant", plant_fmu), ("reg", regulator_fmu)):
-        md = read_model_description(str(path))
+        md = describe_fmu(path)
         target = workdir / f"{role}_fmu"
         with zipfile.ZipFile(path) as z:
             z.extractall(target)
-        vr = {v.name: v.valueReference for v in md.modelVariables}
+        vr = dict(md.value_references)
         refs[role] = vr
-        lines += [f"{role}_dir {target.resolve()}", f"{role}_id {md.coSimulation.modelIdentifier}",
-                  f"{role}_guid {md.guid}"]
+        lines += [f"{role}_dir {target.resolve()}", f"{role}_id {md.model_identifier}", f"{role}_guid {md.guid}"]
         if role == "plant":
-            ts = float(md.defaultExperiment.stepSize)
+            ts = float(md.step_size)
     groups = {role: groups_of(vr) for role, vr in refs.items()}
     for role, expected in (("plant", PLANT_ROLE), ("reg", REGULATOR_ROLE)):
         missing = [g for g in expected.inputs + expected.outputs if not groups[role].get(g)]

@@ -48,7 +48,7 @@ def _fmi_versions_in(path):
     import io
     import zipfile
 
-    from fmpy import read_model_description
+    from plant_fmu.fmi.describe import describe_fmu
 
     path = str(path)
     if path.endswith(".ssp"):
@@ -56,9 +56,9 @@ def _fmi_versions_in(path):
         with zipfile.ZipFile(path) as z:
             for name in z.namelist():
                 if name.endswith(".fmu"):
-                    out[name] = read_model_description(io.BytesIO(z.read(name))).fmiVersion
+                    out[name] = describe_fmu(io.BytesIO(z.read(name))).fmi_version
         return out
-    return {path: read_model_description(path).fmiVersion}
+    return {path: describe_fmu(path).fmi_version}
 
 
 def _refuse_fmi3(*paths):

@@ -53,10 +53,9 @@ def _component(parent, name, source, connectors, parameters):
 
 def _connectors(fmu):
     """``[(name, kind, type), ...]`` of an FMU's inputs, outputs and parameters, from its modelDescription."""
-    from fmpy import read_model_description
+    from plant_fmu.fmi.describe import describe_fmu
 
-    md = read_model_description(str(fmu))
-    return [(v.name, v.causality, "Integer" if v.type in ("Integer", "Int32") else "Real") for v in md.modelVariables
+    return [(v.name, v.causality, "Integer" if v.is_integer else "Real") for v in describe_fmu(fmu).variables.values()
             if v.causality in ("input", "output", "parameter")]
 
 
