@@ -12,6 +12,7 @@ version: they pick the class from :data:`INSTANCES` (:func:`instance_class`).
 to make directly.
 """
 
+import os
 import shutil
 from pathlib import Path
 
@@ -99,12 +100,17 @@ class Instance:
         self.vr = dict(d.value_references)
         self.causality = {n: v.causality for n, v in d.variables.items()}
         self.types = {n: v.type for n, v in d.variables.items()}
+        cwd = os.getcwd()
         try:
             self.unzipdir = extract(str(self.path))
             self._instantiate(bool(event_mode))
-        except BaseException:
+        except BaseException as exc:
+            os.chdir(cwd)  # fmpy stays in the library's folder when the library does not load
             self.close()
-            raise
+            if not isinstance(exc, Exception):
+                raise
+            log = f" ({self.messages()})" if self.messages() else ""
+            raise FMUError(f"{self.path.name} cannot be instantiated: {' '.join(str(exc).split())}{log}") from None
         self.event_mode = bool(event_mode)
         self._instantiated = True
         return self
@@ -223,9 +229,6 @@ class FMI2Instance(Instance):
         from fmpy import calloc, free
         from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        if event_mode:
-            raise SimulationError(f"{self.path.name} is an FMI 2.0 FMU: FMI 2.0 co-simulation has no Event Mode")
 
         def logger(component, instance_name, status, category, message):
             self._record(status, message)
