@@ -408,7 +408,7 @@ class Coupling:
     logs_calls: bool = False
 
     def bind(self, plant, reg, p, m):
-        """``(loop, run)``: the prepared loop for two opened instances and its ``run(sigma, t0, h, out, u_out, bar)``."""
+        """``(loop, run)``: the loop prepared for two opened instances, and ``run(sigma, t0, h, out, u_out, bar)``."""
         loop = self.loop(plant, reg, p, m)
         return loop, getattr(loop, self.method)
 
