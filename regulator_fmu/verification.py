@@ -198,12 +198,12 @@ def _validate_depth(depth):
     return int(depth)
 
 
-def _jsr_search(As, depth=None, max_words=4096, max_seconds=None):
+def _jsr_search(As, depth=None, max_words=4096, max_seconds=None, clock=time.perf_counter):
     N = len(As)
     depth = _validate_depth(depth)
     if depth is None:
         depth = 1 if N == 1 else max(1, min(12, int(np.floor(np.log(max_words) / np.log(N)))))
-    t0 = time.perf_counter()
+    t0 = clock()
     d = As[0].shape[0]
     best, word = -1.0, (1,)
     done = 0
@@ -218,7 +218,7 @@ def _jsr_search(As, depth=None, max_words=4096, max_seconds=None):
                     rho = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / k) if d else 0.0
                     if rho > best + 1e-12:
                         best, word = rho, w
-                if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+                if max_seconds is not None and clock() - t0 > max_seconds:
                     stopped = True
                     break
                 continue
@@ -231,7 +231,7 @@ def _jsr_search(As, depth=None, max_words=4096, max_seconds=None):
                       depth_requested=depth, complete=done == depth)
 
 
-def jsr_lower_bound(As, depth=None, max_words=4096, max_seconds=None):
+def jsr_lower_bound(As, depth=None, max_words=4096, max_seconds=None, clock=time.perf_counter):
     """Lower bound on the joint spectral radius from products of length up to ``depth``.
 
     Only primitive words are examined, one per rotation class (Lyndon
@@ -248,6 +248,9 @@ def jsr_lower_bound(As, depth=None, max_words=4096, max_seconds=None):
     max_seconds : float, optional
         Time budget; the search stops within the length it is on, and the
         returned depth is the last length examined completely.
+    clock : callable
+        Returns seconds (``time.perf_counter``); the budget is measured on it
+        (replaceable, e.g. by a counter in tests).
 
     Returns
     -------
@@ -259,7 +262,7 @@ def jsr_lower_bound(As, depth=None, max_words=4096, max_seconds=None):
     SpecError
         When ``depth`` is not a positive integer.
     """
-    res = _jsr_search(As, depth, max_words, max_seconds)
+    res = _jsr_search(As, depth, max_words, max_seconds, clock)
     return res.bound, res.word, res.depth
 
 

@@ -1,24 +1,28 @@
-import json
-import subprocess
-import sys
+"""The command line: exit codes, one-line errors, outputs checked before any work, help and progress."""
 
+import io
+import json
+import signal
+from pathlib import Path
+
+import numpy as np
 import pytest
 
+from conftest import SHORT_SIGMA
+from cosim import read_csv
+from cosim.cli import HELP_DEFAULT_ALPHA, TerminalProgress, build_parser, main
+from helpers.cli import cli_commands, run_cli
+from helpers.cli import run_swreg as run
 from helpers.systems import different_steady_states
+from plant_fmu import errors as exc_module
+from plant_fmu.signals import fmu_mode_count
 
 
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
-
-
-@pytest.fixture(scope="module")
-def design_file(tmp_path_factory):
-    d = tmp_path_factory.mktemp("cli")
-    r = run("synthesize", "-o", d / "design.json")
+def test_synthesize_writes_the_design(tmp_path):
+    r = run("synthesize", "-o", tmp_path / "design.json")
     assert r.returncode == 0, r.stderr
-    assert "condition (i)" in r.stdout and "solvable" in r.stdout
-    return d / "design.json"
+    assert "condition (i)" in r.stdout and "solvable" in r.stdout.splitlines()
+    assert (tmp_path / "design.json").is_file()
 
 
 def test_verify_json(design_file):
@@ -40,7 +44,7 @@ def test_verify_with_spec_and_minimal_design(tmp_path, design_file, example_path
     path.write_text(json.dumps(minimal))
     r = run("verify", example_path, path)
     assert r.returncode == 0, r.stderr
-    assert "CERTIFIED" in r.stdout
+    assert r.stdout.startswith("CERTIFIED")
 
 
 def test_refuses_to_overwrite(design_file):
@@ -83,7 +87,7 @@ def test_verify_rejects_bad_depth(design_file, depth):
 
 
 def test_verify_depth_is_time_bounded(design_file):
-    r = run("verify", design_file, "--depth", "40", "--jsr-seconds", "0.5")
+    r = run("verify", design_file, "--depth", "40", "--jsr-seconds", "0")  # stops after the first word
     assert r.returncode == 0, r.stderr
     assert "of the requested 40: the time budget ran out" in r.stdout
 
@@ -102,3 +106,167 @@ def test_synthesize_and_verify_agree_near_the_boundary(tmp_path, lam, code):
     assert "loop certified" in r.stdout
     v = run("verify", spec, tmp_path / "d.json")
     assert v.returncode == 0 and v.stdout.startswith("CERTIFIED"), v.stdout
+
+
+# --- in this process: outputs and inputs checked before any work --------------------------------------------------
+
+def test_cli_refuses_a_huge_samples_at_once(short_fmus, capsys):
+    code, out, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--sigma",
+                             "schedule:0=1", "--samples", 10 ** 12, capsys=capsys)
+    assert code == 2 and "samples need about" in err and "MemoryError" not in err and out == ""
+
+
+def test_simulate_checks_sigma_against_the_fmus_modes_before_starting(short_fmus, tmp_path, capsys):
+    assert fmu_mode_count(short_fmus["plant.fmu"]) == 2 and fmu_mode_count(short_fmus["regulator.fmu"]) == 2
+    code, out, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--sigma", "1,3",
+                             "-o", tmp_path / "r.csv", capsys=capsys)
+    assert code == 2 and err.strip() == "swreg: error: sigma at sample 1 is 3, outside the modes 1..2 of plant.fmu"
+    assert out == "" and not (tmp_path / "r.csv").exists()
+
+
+def test_simulate_uses_the_exported_sigma_and_says_so(short_fmus, tmp_path, capsys):
+    from cosim.master import switching_table
+
+    np.testing.assert_array_equal(switching_table(short_fmus["switching.fmu"]), SHORT_SIGMA)
+    code, out, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "-o",
+                             tmp_path / "r.csv", capsys=capsys)
+    assert code == 0, err
+    assert f"sigma: the table of {short_fmus['switching.fmu']} (20 samples)" in out
+    assert read_csv(tmp_path / "r.csv").sigma.tolist() == SHORT_SIGMA
+
+
+def test_simulate_without_a_signal_is_refused(short_fmus, tmp_path, capsys):
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    for name in ("plant.fmu", "regulator.fmu"):
+        (lone / name).write_bytes(Path(short_fmus[name]).read_bytes())
+    code, _, err = run_cli("simulate", lone / "plant.fmu", lone / "regulator.fmu", capsys=capsys)
+    assert code == 2 and "no switching signal: give --sigma" in err
+    code, _, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--samples", 30,
+                           capsys=capsys)
+    assert code == 2 and "--samples needs --sigma" in err
+    code, _, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--sigma", "",
+                           capsys=capsys)
+    assert code == 2 and "--sigma is empty" in err
+
+
+def test_simulate_checks_every_output_before_writing_any(short_fmus, tmp_path, capsys):
+    csv = tmp_path / "f.csv"
+    csv.write_text("keep me")
+    code, out, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--force", "-o", csv,
+                             "--plot", tmp_path / "x.txt", capsys=capsys)
+    assert code == 2 and "x.txt: the file name must end in .png" in err and out == ""
+    assert csv.read_text() == "keep me"
+    png = tmp_path / "e.png"
+    png.write_text("mine")
+    code, _, err = run_cli("simulate", short_fmus["plant.fmu"], short_fmus["regulator.fmu"], "--plot", png,
+                           capsys=capsys)
+    assert code == 2 and "e.png exists already" in err and png.read_text() == "mine"
+
+
+def test_synthesize_checks_the_output_before_computing(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    code, out, err = run_cli("synthesize", "-o", tmp_path / "file" / "d.json", capsys=capsys)
+    assert code == 2 and out == ""  # no solvability report: nothing was computed
+    assert err.strip() == f"swreg: error: {tmp_path / 'file'} is not a folder"
+    code, out, err = run_cli("synthesize", "-o", tmp_path / "missing" / "d.json", capsys=capsys)
+    assert code == 2 and out == "" and "does not exist" in err and ".tmp" not in err
+
+
+# --- Ctrl-C and internal errors: one line (the doctor command stands for any command) -------------------------------
+
+def test_ctrl_c_is_one_line(monkeypatch, capsys):
+    import cosim.doctor
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cosim.doctor, "doctor_report", interrupted)
+    code, _, err = run_cli("doctor", capsys=capsys)
+    assert code == 130 and err.strip() == "swreg: interrupted"
+
+
+def test_ctrl_c_inside_an_fmu_is_reported_as_an_interruption(monkeypatch, capsys):
+    """pythonfmu turns a KeyboardInterrupt inside the FMU into fmi2Fatal; the CLI still says 'interrupted'."""
+    import cosim.doctor
+    from plant_fmu.errors import SimulationError
+
+    def fmu_swallows_ctrl_c():
+        try:
+            signal.raise_signal(signal.SIGINT)  # a real Ctrl-C, answered by the handler main installed
+        except KeyboardInterrupt:
+            raise SimulationError("co-simulation failed at sample 9853: fmi2SetInteger failed (fatal)") from None
+
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # so that main installs its handler
+    monkeypatch.setattr(cosim.doctor, "doctor_report", fmu_swallows_ctrl_c)
+    monkeypatch.delenv("SWREG_DEBUG", raising=False)
+    code, _, err = run_cli("doctor", capsys=capsys)
+    assert code == 130 and err.strip() == "swreg: interrupted"
+
+
+def test_internal_errors_are_one_line_unless_debugging(monkeypatch, capsys):
+    import cosim.doctor
+
+    def broken():
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(cosim.doctor, "doctor_report", broken)
+    monkeypatch.delenv("SWREG_DEBUG", raising=False)
+    code, _, err = run_cli("doctor", capsys=capsys)
+    assert code == 3 and err.strip() == ("swreg: internal error (RuntimeError): boom; rerun with SWREG_DEBUG=1 "
+                                         "for details")
+    monkeypatch.setenv("SWREG_DEBUG", "1")
+    assert exc_module.debug_enabled()
+    with pytest.raises(RuntimeError, match="boom"):
+        run_cli("doctor")
+
+
+# --- help, version, progress ---------------------------------------------------------------------------------------
+
+def test_version_and_one_output_spelling(capsys):
+    with pytest.raises(SystemExit):
+        main(["--version"])
+    assert capsys.readouterr().out.strip().startswith("swreg 0.")
+    parser = build_parser()
+    for argv in (["synthesize", "-o", "x"], ["synthesize", "--out", "x"], ["reproduce", "--out", "x"],
+                 ["export", "d.json", "--out", "x"], ["simulate", "p.fmu", "r.fmu", "--out", "x"]):
+        args = parser.parse_args(argv)
+        assert "x" in (getattr(args, "out", None), getattr(args, "output", None))
+    names = cli_commands(capsys)
+    assert {"synthesize", "verify", "reproduce", "export", "simulate", "doctor"} <= set(names)
+    for name in names:
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        help_text = capsys.readouterr().out
+        assert "examples:" in help_text, name
+        assert "--output" not in help_text, name
+
+
+def test_help_default_alpha_is_the_synthesis_default():
+    from regulator_fmu.synthesis import DEFAULT_ALPHA
+
+    assert HELP_DEFAULT_ALPHA == DEFAULT_ALPHA
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_terminal_progress_draws_phase_and_elapsed_time_after_two_seconds():
+    now = [0.0]
+    term = FakeTerminal()
+    bar = TerminalProgress(term, delay=2.0, clock=lambda: now[0])
+    bar("synthesizing", 0.0)
+    assert term.getvalue() == ""  # quick runs show nothing
+    now[0] = 3.25
+    bar.draw()
+    assert "swreg: synthesizing (3.2 s)" in term.getvalue()
+    bar("co-simulating", 3.3)
+    assert term.getvalue().endswith("swreg: co-simulating (3.2 s)")
+    bar.__exit__(None, None, None)
+    assert term.getvalue().endswith("\r\x1b[K")  # the line is cleared at the end
+    plain = io.StringIO()  # not a terminal: nothing, ever
+    bar = TerminalProgress(plain, delay=0.0, clock=lambda: 10.0)
+    bar("synthesizing")
+    assert plain.getvalue() == ""

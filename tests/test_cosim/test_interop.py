@@ -1,6 +1,7 @@
 """swreg's FMUs outside swreg's master: switching.fmu, SSP, libcosim, fmutool, fmpy's SSP engine, a C host."""
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -10,8 +11,8 @@ import numpy as np
 import pytest
 
 from cosim import simulate_closed_loop
-from cosim.workflows import export_fmus
-from cosim.master import FMUInstance, cosimulate
+from cosim.master import cosimulate
+from helpers.fmi import open_instance
 from plant_fmu.models.switching import build_switching_fmu
 
 EXPECTED_CONNECTIONS = ({("switching", "sigma", "plant", "sigma"), ("switching", "sigma", "regulator", "sigma")}
@@ -20,8 +21,8 @@ EXPECTED_CONNECTIONS = ({("switching", "sigma", "plant", "sigma"), ("switching",
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory, example_spec, example_design, backend):
-    return export_fmus(example_design, example_spec, tmp_path_factory.mktemp(f"export_{backend}"), backend=backend)
+def exported(example_fmus, backend):
+    return example_fmus(backend)
 
 
 def test_switching_fmu(tmp_path, backend):
@@ -31,8 +32,7 @@ def test_switching_fmu(tmp_path, backend):
     path = build_switching_fmu({"schedule": [[0, 2], [3, 1]], "samples": 5}, 0.1, tmp_path / "switching.fmu", 2,
                                backend=backend)
     assert validate_fmu(str(path)) == []
-    inst = FMUInstance(path, "sw").open().initialize()
-    try:
+    with open_instance(path, "sw") as inst:
         f = inst.fmu
         seen = []
         for k in range(7):
@@ -42,8 +42,6 @@ def test_switching_fmu(tmp_path, backend):
         with pytest.raises(FMICallException):
             f.doStep(0.7, 0.05)
         assert any("not a positive multiple" in msg for _, msg in inst.log)
-    finally:
-        inst.close()
 
 
 def test_ssd_validates_and_reads_back(exported):
@@ -75,10 +73,25 @@ def test_fmutool_reports_all_three_compliant(exported):
         assert "seems to be compliant with FMI-2.0" in out and "No semantic error" in out, out
 
 
-# tests named *libcosim* are skipped by conftest.py when libcosimpy is missing (importorskip of
+# tests marked libcosim are skipped by conftest.py when libcosimpy is missing (importorskip of
 # cosim.interop.libcosim always succeeded: the module imports libcosimpy lazily)
 
+def test_libcosim_tests_skip_without_libcosimpy(tmp_path):
+    """With libcosimpy unimportable, the libcosim tests are skipped, not failed."""
+    blocker = tmp_path / "block" / "libcosimpy"
+    blocker.mkdir(parents=True)
+    (blocker / "__init__.py").write_text("raise ImportError('libcosimpy blocked for this test')\n")
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "block"))
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "libcosim",
+                        "tests/test_cosim/test_interop.py"], capture_output=True, text=True, cwd=root, env=env,
+                       check=False, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert re.search(r"\b[1-9]\d* skipped", r.stdout) and "passed" not in r.stdout and "failed" not in r.stdout, \
+        r.stdout
 
+
+@pytest.mark.libcosim
 def test_libcosim_runs_the_ssp_as_its_transfer_model_says(exported, example_spec, example_design):
     from cosim.interop.libcosim import libcosim_transfer_model, run_ssp_libcosim
 
@@ -95,24 +108,26 @@ def test_libcosim_runs_the_ssp_as_its_transfer_model_says(exported, example_spec
     assert np.abs(got.e[-1]).max() < 1e-5  # the loop still regulates
 
 
+@pytest.mark.libcosim
 @pytest.mark.parametrize("mode", [1, 2])
-def test_libcosim_equals_master_without_switching(tmp_path, example_spec, example_design, mode, backend):
+def test_libcosim_equals_master_without_switching(example_fmus, mode, backend):
     from cosim.interop.libcosim import run_fmus_libcosim
 
     sigma = [mode] * 60
-    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma, backend=backend)
+    fmus = example_fmus(backend, sigma=sigma)
     got = run_fmus_libcosim(fmus["plant.fmu"], fmus["regulator.fmu"], fmus["switching.fmu"], 60, 0.1, 2, 3)
     master = cosimulate(fmus["plant.fmu"], fmus["regulator.fmu"], sigma)
     assert got.max_abs_difference(master) < 1e-12
 
 
-def test_libcosim_one_by_one_with_initial_states(tmp_path, example_spec, example_design, backend):
+@pytest.mark.libcosim
+def test_libcosim_one_by_one_with_initial_states(example_fmus, example_spec, example_design, backend):
     from cosim.interop.libcosim import libcosim_transfer_model, run_fmus_libcosim
 
     rng = np.random.default_rng(4)
     sigma = rng.integers(1, 3, size=80).tolist()
     x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
-    fmus = export_fmus(example_design, example_spec, tmp_path, sigma=sigma, backend=backend)
+    fmus = example_fmus(backend, sigma=sigma)
     got = run_fmus_libcosim(fmus["plant.fmu"], fmus["regulator.fmu"], fmus["switching.fmu"], 80, 0.1, 2, 3,
                             x0=x0, xg0=xg0, xr0=xr0)
     model = libcosim_transfer_model(example_spec, example_design, sigma, x0, xg0, xr0)
@@ -164,17 +179,16 @@ def test_doctor_lines():
 
 
 def _c_host(tmp_path):
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        pytest.skip("needs a C compiler")
     from cosim.interop.c_host import HOST_SOURCE
+    from plant_fmu.fmi.native import find_compiler
 
     exe = tmp_path / "swreg_fmi_host"
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True,
-                   capture_output=True, text=True, timeout=300)
+    subprocess.run(find_compiler() + ["-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"],
+                   check=True, capture_output=True, text=True, timeout=300)
     return exe
 
 
+@pytest.mark.compiler
 def test_c_host_equals_master(tmp_path, exported, example_spec, backend):
     """The C host on native FMUs runs with an empty environment (env -i); pythonfmu FMUs need the doctor's lines."""
     from cosim.interop.c_host import write_host_config
@@ -198,12 +212,14 @@ def test_c_host_equals_master(tmp_path, exported, example_spec, backend):
     np.testing.assert_allclose(rows[:, 1:], master.e, rtol=0, atol=1e-12)
 
 
-def test_c_host_cannot_load_pythonfmu_fmus_without_python(tmp_path, exported, example_spec, backend):
+@pytest.mark.compiler
+@pytest.mark.pythonfmu
+def test_c_host_cannot_load_pythonfmu_fmus_without_python(tmp_path, example_fmus, example_spec):
     """What issue 7 measured, kept as a check that the README's advice is still needed: a pythonfmu FMU does not load
     in a host with an empty environment, and the host says why instead of crashing."""
-    if backend != "pythonfmu":
-        pytest.skip("pythonfmu backend only")
     from cosim.interop.c_host import write_host_config
+
+    exported = example_fmus("pythonfmu")
 
     exe = _c_host(tmp_path)
     cfg = write_host_config(exported["plant.fmu"], exported["regulator.fmu"], example_spec.experiment.sigma,

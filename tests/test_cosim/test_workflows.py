@@ -1,20 +1,21 @@
+"""reproduce and export_fmus end to end: every file written, nothing half-written, the summary."""
+
 import csv
+import itertools
 import json
-import subprocess
-import sys
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cosim import read_csv, simulate_closed_loop
 from cosim.cli import parse_sigma_text
-from cosim.workflows import OUTPUT_FILES, reproduce
+from cosim.workflows import OUTPUT_FILES, PHASES, export_fmus, reproduce
+from helpers.cli import run_swreg as swreg
 from plant_fmu import SwregError
-
-
-def swreg(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=600)
+from plant_fmu.errors import OutputError, SpecError
+from plant_fmu.files import file_mode
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +30,7 @@ def test_reproduce_writes_everything(reproduced, example_spec, example_design):
     out, stdout = reproduced
     for name in OUTPUT_FILES:
         assert (out / name).is_file(), name
-    assert "certified" in stdout and "condition (i)" in stdout
+    assert "certificate: certified (" in stdout and "condition (i)" in stdout
     with (out / "results.csv").open() as fh:
         rows = list(csv.reader(fh))
     assert rows[0] == ["time", "sigma", "e[1]", "e[2]", "y[1]", "y[2]", "r[1]", "r[2]", "u[1]", "u[2]", "u[3]"]
@@ -102,3 +103,47 @@ def test_sigma_text_forms():
         parse_sigma_text("schedule:0=1")
     with pytest.raises(SwregError, match="cannot read"):
         parse_sigma_text("one,two")
+
+
+def test_reproduce_reports_its_phases(tmp_path, monkeypatch):
+    seen = []
+    import cosim.master
+
+    def fake_cosimulate(*args, **kwargs):
+        raise KeyboardInterrupt  # stop after the phases before the co-simulation; nothing may be left
+
+    monkeypatch.setattr(cosim.master, "cosimulate", fake_cosimulate)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(tmp_path / "o", progress=lambda phase, elapsed: seen.append((phase, elapsed)))
+    assert [p for p, _ in seen] == list(PHASES[:PHASES.index("co-simulating") + 1])
+    assert all(b >= a >= 0 for (_, a), (_, b) in itertools.pairwise(seen))
+    assert not (tmp_path / "o").exists()  # the staging folder and the folder created for it are gone
+
+
+def test_export_with_a_bad_sigma_leaves_nothing(tmp_path, example_spec, example_design):
+    with pytest.raises(SpecError, match="sigma at sample 1 is 3, outside the modes 1..2"):
+        export_fmus(example_design, example_spec, tmp_path / "out", sigma=[1, 3])
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "regulator.fmu").write_text("mine")
+    with pytest.raises(OutputError, match="regulator.fmu exists already"):
+        export_fmus(example_design, example_spec, tmp_path / "out", sigma=[1, 2])
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["regulator.fmu"]
+
+
+def test_exported_files_have_the_usual_mode(short_fmus):
+    modes = {name: Path(p).stat().st_mode & 0o777 for name, p in short_fmus.items()}
+    assert modes == {name: file_mode() for name in short_fmus}  # system.ssp was 0600
+    assert os.umask(os.umask(0)) != 0o022 or file_mode() == 0o644
+
+
+def test_summary_has_version_sampling_time_and_sigma(tmp_path, monkeypatch):
+    """summary.json names swreg's version, Ts and σ (checked on a short run of the example)."""
+    from plant_fmu import __version__
+
+    res = reproduce(tmp_path / "o", sigma="1x5,2x5", progress=False)
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["swreg_version"] == __version__
+    assert summary["sampling_time_s"] == 0.1 and summary["samples"] == 10
+    assert summary["sigma"] == {"per_sample": [1] * 5 + [2] * 5}
+    assert res.deviation < 1e-12

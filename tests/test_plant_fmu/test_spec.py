@@ -65,13 +65,6 @@ def test_schedule():
         schedule_to_sigma([[0, 1], [5, 3]], 10, 2)
 
 
-@pytest.fixture()
-def raw(example_json):
-    d = copy.deepcopy(example_json)
-    d.pop("published")
-    return d
-
-
 def _bad(d, exc=SpecError):
     with pytest.raises(exc) as info:
         spec_from_dict(d)
@@ -184,3 +177,31 @@ def test_parse_sigma_forms():
     np.testing.assert_array_equal(parse_sigma({"schedule": [[0, 2], [2, 1]]}, 2, samples=4), [2, 2, 1, 1])
     with pytest.raises(SpecError, match="integer mode number"):
         parse_sigma([1, 1.5], 2)
+
+
+@pytest.mark.parametrize("value, message", [
+    ("0.6", "has a non-number entry at row 1, column 2: the string '0.6' (numbers must not be quoted)"),
+    (True, "has a non-number entry at row 1, column 2: the boolean true"),
+    (None, "has a non-number entry at row 1, column 2: null"),
+])
+def test_spec_numbers_are_strict(raw, value, message):
+    raw["modes"]["1"]["A"][0][1] = value
+    with pytest.raises(SpecTypeError) as info:
+        spec_from_dict(raw)
+    assert str(info.value) == "matrix A of mode 1 " + message
+
+
+def test_spec_vectors_are_strict(raw):
+    raw["experiment"]["initial_state"] = {"x0": [0, 0, None, 0, 0, 0]}
+    with pytest.raises(SpecTypeError, match="vector x0 has a non-number entry at position 3: null"):
+        spec_from_dict(raw)
+    raw["experiment"]["initial_state"] = {"x0": [0, 0, 0, 0, 0, "1"]}
+    with pytest.raises(SpecTypeError, match="the string '1'"):
+        spec_from_dict(raw)
+
+
+def test_wrong_rows_of_C_in_mode_2_blame_C(raw):
+    raw["modes"]["2"]["C"] = raw["modes"]["2"]["C"][:1]
+    with pytest.raises(SpecError) as info:
+        spec_from_dict(raw)
+    assert str(info.value).startswith("matrix C of mode 2 has 1 rows; expected 2 as in mode 1")

@@ -1,5 +1,6 @@
 """Tolerance policy, both certificate kinds, coordinate-robust search, JSR search and engine hooks."""
 
+import itertools
 
 import cvxpy as cp
 import numpy as np
@@ -12,7 +13,7 @@ from regulator_fmu import (DecayRateWarning, Design, SynthesisOptions, check_sol
                            find_switched_lyapunov, jsr_lower_bound, sdp, synthesize, verify)
 from regulator_fmu.certificates import (COND_MAX, RATE_MARGIN, check_certificate, check_switched_certificate,
                                         switched_lyapunov_rate)
-from regulator_fmu.verification import _balance, _is_lyndon
+from regulator_fmu.verification import _balance, _is_lyndon, closed_loop_matrices
 
 # a pair stable under arbitrary switching with no common quadratic Lyapunov function
 # (found by search; Clarabel confirms the common LMI infeasible even at rate 1 below)
@@ -152,8 +153,12 @@ def test_bad_depth_is_refused(example_spec, example_design, depth):
 
 
 def test_jsr_search_is_time_bounded(example_spec, example_design):
-    v = verify(example_spec, example_design, depth=40, max_seconds=0.2)
-    assert not v.jsr_complete and v.depth_requested == 40 and 1 <= v.depth < 40
+    # a clock that ticks once a reading: two modes give 2 + 4 + ... + 64 = 126 words up to length 6, and the
+    # budget of 200.5 ticks runs out inside length 7 (no wall clock involved)
+    As = [c[0] for c in closed_loop_matrices(example_spec, example_design)]
+    assert jsr_lower_bound(As, depth=40, max_seconds=200.5, clock=itertools.count().__next__)[2] == 6
+    v = verify(example_spec, example_design, depth=40, max_seconds=0.0)  # stops after the first word
+    assert not v.jsr_complete and v.depth_requested == 40 and 0 <= v.depth < 40
     assert "time budget ran out" in v.text() and v.certified  # the certificate does not need the JSR search
 
 
