@@ -156,6 +156,21 @@ def example_design(example_spec):
 
 
 @pytest.fixture(scope="session")
+def other_spec():
+    """A second system, unlike the example (n=4, m=2, p=1, three modes; solvable by construction)."""
+    from helpers.systems import random_solvable_spec
+
+    return random_solvable_spec(4, 2, 1, 3, seed=3)
+
+
+@pytest.fixture(scope="session")
+def other_design(other_spec):
+    from regulator_fmu import synthesize
+
+    return synthesize(other_spec)
+
+
+@pytest.fixture(scope="session")
 def design_file(tmp_path_factory, example_design):
     """The example's design saved as ``design.json`` (read it; do not change it)."""
     return example_design.save(tmp_path_factory.mktemp("design") / "design.json")
