@@ -47,6 +47,14 @@ def _program(names, install):
     return check
 
 
+def _any_of(*checks):
+    def check():
+        reasons = [c() for c in checks]
+        return None if None in reasons else " or ".join(reasons)
+
+    return check
+
+
 def _compiler():
     from plant_fmu import FMUError
     from plant_fmu.fmi.native import find_compiler
@@ -77,7 +85,7 @@ def _sanitizers():
                                                            check=False).returncode == 0
         except (OSError, subprocess.TimeoutExpired):
             ran = False
-    return None if ran else "needs a C compiler with AddressSanitizer and UBSan (apt-get install gcc libasan8 libubsan1)"
+    return None if ran else "needs a C compiler with AddressSanitizer and UBSan (e.g. gcc with libasan, libubsan)"
 
 
 #: marker name -> a function returning None when the tool is there, else the reason to skip
@@ -89,7 +97,8 @@ TOOLS = {
     "compiler": _compiler,
     "sanitizers": _sanitizers,
     "valgrind": _program(["valgrind"], "apt-get install valgrind"),
-    "omsimulator": _program(["OMSimulator"], "OpenModelica's OMSimulator"),
+    "omsimulator": _any_of(_importable("OMSimulator", "pip install OMSimulator"),
+                           _program(["OMSimulator"], "OpenModelica's OMSimulator")),
     "wine": _program(["wine", "wine64"], "apt-get install wine"),
     "qemu": _program(["qemu-aarch64", "qemu-aarch64-static"], "apt-get install qemu-user"),
 }
