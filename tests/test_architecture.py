@@ -36,8 +36,8 @@ def _sources(skip_slaves=True):
                 yield path
 
 
-def _module_name(path):
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def _module_name(path, root=ROOT):
+    parts = list(path.relative_to(root).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -54,9 +54,9 @@ def _statements(tree, lazy):
             todo.extend(ast.iter_child_nodes(node))
 
 
-def _imports(path, lazy):
+def _imports(path, lazy, root=ROOT):
     """``{(module imported, line)}`` of swreg's own modules; ``from a import b`` counts as ``a`` and ``a.b``."""
-    name = _module_name(path)
+    name = _module_name(path, root)
     package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
     found = set()
     for node in _statements(ast.parse(path.read_text()), lazy):
@@ -124,13 +124,18 @@ def test_imports_flow_from_cosim_to_regulator_fmu_to_plant_fmu():
     assert wrong == []
 
 
-def test_the_import_scan_sees_lazy_and_relative_imports():
-    """The scanner itself: a relative import, and an import inside a function, are both found."""
-    relative = ROOT / "cosim" / "master" / "fmi3.py"  # ``from .fmi2 import ...`` at module level
-    assert "cosim.master.fmi2" in {m for m, _ in _imports(relative, lazy=False)}
-    lazy_only = {m for m, _ in _imports(ROOT / "cosim" / "cli.py", lazy=True)} - \
-        {m for m, _ in _imports(ROOT / "cosim" / "cli.py", lazy=False)}
-    assert "cosim.workflows" in lazy_only  # cmd_reproduce imports it when it runs
+def test_the_import_scan_sees_lazy_and_relative_imports(tmp_path):
+    """The scanner itself, on a made-up module: relative imports, and imports inside functions only when asked."""
+    module = tmp_path / "cosim" / "master" / "fmi9.py"
+    module.parent.mkdir(parents=True)
+    module.write_text("import numpy\nfrom .fmi2 import FMUInstance\nfrom .. import results\n\n\n"
+                      "class Loop:\n    from plant_fmu import errors\n\n\n"
+                      "def run():\n    from regulator_fmu.verification import verify\n")
+    eager = {m for m, _ in _imports(module, lazy=False, root=tmp_path)}
+    assert eager == {"cosim.master.fmi2", "cosim.master.fmi2.FMUInstance", "cosim", "cosim.results", "plant_fmu",
+                     "plant_fmu.errors"}
+    assert {m for m, _ in _imports(module, lazy=True, root=tmp_path)} - eager == {
+        "regulator_fmu.verification", "regulator_fmu.verification.verify"}
 
 
 def test_no_import_cycle_at_module_level():
