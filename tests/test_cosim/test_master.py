@@ -217,3 +217,12 @@ def test_is_swreg_fmu_takes_a_path_a_description_or_fmpys_model_description(fmus
     assert is_swreg_fmu(path) and is_swreg_fmu(str(path)) and is_swreg_fmu(describe_fmu(path))
     assert is_swreg_fmu(read_model_description(str(path)))
     assert not is_swreg_fmu(dataclasses.replace(describe_fmu(path), generation_tool="OtherTool 1.0"))
+
+
+def test_cosimulate_takes_every_form_of_sigma(short_fmus):
+    """The master's parse_sigma now goes through as_sigma too (it failed on a "samples" key before)."""
+    from cosim.master import cosimulate
+
+    res = cosimulate(short_fmus["plant.fmu"], short_fmus["regulator.fmu"], {"per_sample": [1, 1, 2], "samples": 3},
+                     progress=False)
+    assert res.sigma.tolist() == [1, 1, 2]
