@@ -36,17 +36,14 @@ def open_instance(path, name="x", initialize=True, parameters=None, **open_optio
     **open_options
         For FMI 3.0: ``event_mode`` (default True).
     """
-    from fmpy import read_model_description
-
-    from cosim.master import FMUInstance
+    from cosim.master.instance import instance_class
+    from plant_fmu.fmi.describe import describe_fmu
 
     path = Path(path)
-    if read_model_description(str(path)).fmiVersion.startswith("3"):
-        from cosim.master.fmi3 import FMU3Instance
-
-        inst = FMU3Instance(path, name).open(**open_options)
-    else:
-        inst = FMUInstance(path, name).open(**open_options)
+    description = describe_fmu(path)
+    if description.fmi_version.startswith("3"):
+        open_options.setdefault("event_mode", True)
+    inst = instance_class(description)(path, name).open(**open_options)
     try:
         if initialize:
             inst.initialize(0.0, parameters)

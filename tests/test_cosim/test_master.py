@@ -28,14 +28,7 @@ VERBS = ("open", "enter_initialization", "exit_initialization", "initialize", "g
 VERSION_VERBS = ("get_real", "set_real", "get_int", "set_int", "do_step", "_instantiate", "_enter_initialization")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _compiler():
-    from plant_fmu.fmi.native import find_compiler
-
-    try:
-        find_compiler()
-    except FMUError:
-        pytest.skip("FMI 3.0 FMUs are native: they need a C compiler")
+pytestmark = pytest.mark.compiler  # FMI 3.0 FMUs are native: they need a C compiler
 
 
 @pytest.fixture(scope="module")
