@@ -46,6 +46,7 @@ from plant_fmu.errors import SolverError, SpecError
 
 from . import sdp
 from .certificates import RATE_MARGIN, check_certificate
+from .numerics import balancing, bisect_rate
 from .subspaces import kernel
 
 __all__ = ["LMIOptions", "GainResult", "state_feedback_gains", "output_injection_gains", "DecayRateWarning"]
@@ -122,6 +123,8 @@ class GainResult:
         The solver status of the accepted solve.
     note : str
         Empty, or what fell back and why.
+    best_reachable : float or None
+        After a fallback: the best reachable rate found by the bisection.
     """
 
     gains: tuple
@@ -131,6 +134,7 @@ class GainResult:
     rate: float
     status: str
     note: str = ""
+    best_reachable: float = None
 
 
 #: largest rate the bisection asks for; certified rates must stay below 1 - RATE_MARGIN
@@ -274,18 +278,13 @@ def _shrink(A, B, F, P, alpha, safety=0.98):
 
 def _best_alpha(lmi, lo, hi=ALPHA_MAX, tol=5e-3):
     """Smallest alpha in (lo, hi] for which the LMI is feasible (bisection); None if none."""
-    got = lmi.solve(hi)
-    if got is None:
-        return None
-    hi = min(hi, max(got[2], lo))  # the certified rate is reachable too
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        got = lmi.solve(mid)
-        if got is None:
-            lo = mid
-        else:
-            hi = min(mid, max(got[2], lo))
-    return hi
+
+    def solve(alpha):
+        got = lmi.solve(alpha)
+        return None if got is None else (got, got[2])
+
+    got = bisect_rate(solve, lo, hi, tol)
+    return None if got is None else got[0]
 
 
 def _solve_with_fallback(lmi, options, what):
@@ -293,6 +292,7 @@ def _solve_with_fallback(lmi, options, what):
     res = lmi.solve(alpha)
     note = ""
     alpha_used = alpha
+    best = None
     if res is None:
         if not options.fallback:
             raise SolverError(f"{what}: the LMI for decay rate {alpha:g} is infeasible or was not certified")
@@ -309,12 +309,12 @@ def _solve_with_fallback(lmi, options, what):
             res = lmi.solve(alpha_used)
         if res is None:
             raise SolverError(f"{what}: the LMI could not be solved to a certified result near rate {best:.4f}")
-        note = (f"{what}: decay rate {alpha:g} is not reachable; the best reachable is about {best:.4f}, "
-                f"using {alpha_used:.4f}")
+        note = (f"{what}: decay rate {alpha:g} is not reachable (the best reachable is about {best:.4f}); "
+                f"the gains are computed for {alpha_used:.4f}")
         warnings.warn(note, DecayRateWarning, stacklevel=3)
     Fs, P, rate, status = res
     return GainResult(gains=tuple(Fs), lyapunov=P, alpha_requested=alpha, alpha_used=alpha_used,
-                      rate=rate, status=status, note=note)
+                      rate=rate, status=status, note=note, best_reachable=best if note else None)
 
 
 def state_feedback_gains(As, Bs, options=None, what="state feedback"):
@@ -343,14 +343,6 @@ def state_feedback_gains(As, Bs, options=None, what="state feedback"):
     return _solve_with_fallback(_FeedbackLMI(As, Bs, options, what), options, what)
 
 
-def _balancing(As):
-    """Diagonal scaling (powers of 2) that balances ``sum |A_i|`` (``scipy.linalg.matrix_balance``)."""
-    from scipy.linalg import matrix_balance
-
-    _, (scale, _) = matrix_balance(sum(np.abs(A) for A in As), permute=False, separate=True)
-    return scale
-
-
 def output_injection_gains(As, Es, options=None, what="output injection"):
     """Mode-dependent output injections ``G_i`` with a common Lyapunov matrix.
 
@@ -368,7 +360,7 @@ def output_injection_gains(As, Es, options=None, what="output injection"):
     options = LMIOptions() if options is None else options
     As = [np.asarray(A, float) for A in As]
     Es = [np.asarray(E, float) for E in Es]
-    D = _balancing(As) if options.balance else np.ones(As[0].shape[0])
+    D = balancing(As) if options.balance else np.ones(As[0].shape[0])
     # in x~ = D^-1 x: A~ = D^-1 A D, E~ = E D; G = D G~, S = D^-1 S~ D^-1 (powers of 2: exact)
     At = [A / D[:, None] * D[None, :] for A in As]
     Et = [E * D[None, :] for E in Es]
@@ -382,4 +374,4 @@ def output_injection_gains(As, Es, options=None, what="output injection"):
         raise SolverError(f"{what}: the observer's Lyapunov matrix S = W^-1 is not certified: {check.reason}")
     rate = check.rate
     return GainResult(gains=Gs, lyapunov=S, alpha_requested=res.alpha_requested, alpha_used=res.alpha_used,
-                      rate=rate, status=res.status, note=res.note)
+                      rate=rate, status=res.status, note=res.note, best_reachable=res.best_reachable)

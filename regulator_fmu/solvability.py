@@ -13,8 +13,17 @@
   mode-dependent state feedback and quadratic detectability of the extended
   system through ``e`` by mode-dependent output injection (both LMIs, whose
   gains the synthesis then uses).
+
+Condition (i) and the common-Π regulator equations are *necessary*: when one
+fails, the problem is not solvable.  The two standing assumptions are
+*sufficient assumptions of this construction*: when one fails, the
+observer-based regulator cannot be built, which does not prove that no
+regulator exists.  Before any check the exosystem is made minimal: states
+that drive nothing and are seen nowhere (the unobservable subspace of
+``(Ag_i, [Eg_i; D_i])``, common to every mode) are removed.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,8 +33,10 @@ from plant_fmu.errors import SolverError, SpecError
 from . import subspaces as sp
 from .runtime import Progress, blas_threads
 from .lmi import LMIOptions, GainResult, output_injection_gains, state_feedback_gains
+from .numerics import sylvester_lstsq
 
-__all__ = ["Condition", "RegulatorEquations", "SolvabilityReport", "solve_regulator_equations", "check_solvability"]
+__all__ = ["Condition", "RegulatorEquations", "SolvabilityReport", "solve_regulator_equations", "check_solvability",
+           "minimal_exosystem"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,9 @@ class Condition:
         required: the observer-based construction stabilizes the plant side
         with full state feedback, not with friends of ``V*_R`` (see
         ``docs/method.md``; the worked example fails (ii) and is solved).
+    necessary : bool
+        True for a necessary condition of the problem (its failure means
+        "not solvable"); False for a sufficient assumption of this construction.
     """
 
     key: str
@@ -54,6 +68,7 @@ class Condition:
     holds: bool
     detail: str
     required: bool = True
+    necessary: bool = True
 
     @property
     def tag(self):
@@ -62,7 +77,7 @@ class Condition:
 
     def to_dict(self):
         return {"key": self.key, "title": self.title, "holds": self.holds, "required": self.required,
-                "detail": self.detail}
+                "necessary": self.necessary, "detail": self.detail}
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,28 +114,13 @@ def solve_regulator_equations(spec, tol=1e-9):
     (column-major ``vec``) and are solved by least squares on their
     Kronecker form; the minimum-norm solution is returned when not unique.
     """
-    n, m, p, ng, N = spec.n, spec.m, spec.p, spec.ng, spec.n_modes
-    n_pi, n_g = n * ng, m * ng
-    unknowns = n_pi + N * n_g
-    rows_per_mode = n * ng + p * ng
-    M = np.zeros((N * rows_per_mode, unknowns))
-    b = np.zeros(N * rows_per_mode)
-    In, Ig = np.eye(n), np.eye(ng)
-    for i, mo in enumerate(spec.modes):
-        r0 = i * rows_per_mode
-        M[r0:r0 + n * ng, :n_pi] = np.kron(Ig, mo.A) - np.kron(mo.Ag.T, In)
-        M[r0:r0 + n * ng, n_pi + i * n_g: n_pi + (i + 1) * n_g] = np.kron(Ig, mo.B)
-        b[r0:r0 + n * ng] = -mo.D.reshape(-1, order="F")
-        M[r0 + n * ng:r0 + rows_per_mode, :n_pi] = np.kron(Ig, mo.C)
-        b[r0 + n * ng:r0 + rows_per_mode] = mo.Eg.reshape(-1, order="F")
-    theta, _, rank, s = np.linalg.lstsq(M, b, rcond=None)
+    modes = [(mo.A, mo.B, mo.Ag, -mo.D, mo.C, mo.Eg) for mo in spec.modes]
+    Pi, Gammas, residual, unknowns, equations, s = sylvester_lstsq(modes, spec.n)
     smax = s[0] if s.size else 0.0
     rank = int(np.sum(s > sp.RANK_RTOL * max(1.0, smax)))
-    residual = float(np.linalg.norm(M @ theta - b) / max(1.0, np.linalg.norm(b)))
-    Pi = theta[:n_pi].reshape((n, ng), order="F")
-    Gammas = tuple(theta[n_pi + i * n_g: n_pi + (i + 1) * n_g].reshape((m, ng), order="F") for i in range(N))
+    Gammas = tuple(Gammas)
     return RegulatorEquations(Pi=Pi, Gammas=Gammas, residual=residual, unknowns=unknowns,
-                              equations=M.shape[0], rank=rank, unique=rank == unknowns,
+                              equations=equations, rank=rank, unique=rank == unknowns,
                               solvable=residual <= tol)
 
 
@@ -166,6 +166,12 @@ class SolvabilityReport:
         standing assumptions (``None`` when that LMI failed).
     comparisons : dict
         Largest principal angles (degrees) to the spec's published subspaces.
+    spec : SwitchingSystem
+        The spec the conditions were checked on: the given one, or its
+        minimal-exosystem reduction (``exosystem_basis`` not ``None``).
+    exosystem_basis : ndarray or None
+        ``Q_o`` (ng x ng_min, orthonormal) when exosystem states were removed:
+        the reduced exosystem state is ``Q_o^T xg``.
     """
 
     conditions: tuple
@@ -178,6 +184,8 @@ class SolvabilityReport:
     feedback: GainResult = None
     observer: GainResult = None
     comparisons: dict = field(default_factory=dict)
+    spec: object = None
+    exosystem_basis: np.ndarray = None
 
     @property
     def solvable(self):
@@ -189,12 +197,30 @@ class SolvabilityReport:
         """The required conditions that do not hold."""
         return tuple(c for c in self.conditions if c.required and not c.holds)
 
+    @property
+    def verdict(self):
+        """``"solvable"``, ``"not solvable"`` (a necessary condition fails) or
+        ``"construction fails"`` (only a sufficient assumption of the construction fails)."""
+        if self.solvable:
+            return "solvable"
+        return "not solvable" if any(c.necessary for c in self.failed) else "construction fails"
+
+    def summary(self):
+        """One sentence: the verdict and the conditions behind it."""
+        failed = "; ".join(f"{c.title} fails ({c.detail})" for c in self.failed)
+        if self.verdict == "not solvable":
+            return "the regulator problem is not solvable: " + failed
+        if self.verdict == "construction fails":
+            return ("this construction's sufficient assumption fails (the problem may still be solvable by another "
+                    "regulator): " + failed)
+        return "solvable"
+
     def condition(self, key):
         """The condition with the given key."""
         for c in self.conditions:
             if c.key == key:
                 return c
-        raise KeyError(key)
+        raise SpecError(f"no condition {key!r}; the keys are " + ", ".join(c.key for c in self.conditions))
 
     def text(self):
         """A human-readable report, one line per condition."""
@@ -203,8 +229,12 @@ class SolvabilityReport:
             lines.append(f"[{c.tag}] {c.title}: {c.detail}")
         for name, angle in self.comparisons.items():
             lines.append(f"       largest principal angle between {name}: {angle:.2e} degrees")
-        lines.append("solvable" if self.solvable else
-                     "NOT solvable: " + "; ".join(c.title for c in self.failed))
+        if self.exosystem_basis is not None:
+            lines.insert(0, f"[ok] minimal exosystem: {self.exosystem_basis.shape[0] - self.exosystem_basis.shape[1]} "
+                            "exosystem state(s) that drive nothing and are seen nowhere were removed before the checks")
+        lines.append({"solvable": "solvable", "not solvable": "NOT solvable: ",
+                      "construction fails": "the construction's sufficient assumption fails: "}[self.verdict]
+                     + "; ".join(c.title for c in self.failed))
         return "\n".join(lines)
 
     def to_dict(self):
@@ -212,6 +242,9 @@ class SolvabilityReport:
         eqs = self.regulator_equations
         return {
             "solvable": self.solvable,
+            "verdict": self.verdict,
+            "exosystem_states_removed": 0 if self.exosystem_basis is None else
+            int(self.exosystem_basis.shape[0] - self.exosystem_basis.shape[1]),
             "conditions": [c.to_dict() for c in self.conditions],
             "dim_V_R_star": sp.dim(self.V_R_star),
             "V_R_star_steps": list(self.V_R_star_steps),
@@ -272,7 +305,75 @@ TITLES = {
 }
 
 
+def minimal_exosystem(spec):
+    """Remove the exosystem states that drive nothing and are seen nowhere.
+
+    ``U``, the largest subspace inside ``∩_i ker [Eg_i; D_i]`` invariant
+    under every ``Ag_i``, is unobservable and acts on nothing: the states in
+    it never reach ``e`` or the plant.  With ``Q_o`` an orthonormal basis of
+    ``U^⊥`` (so ``Ag_i U ⊆ U`` gives ``Q_o^T Ag_i Q_u = 0``), ``xo = Q_o^T xg``
+    evolves by itself with ``Ag_i' = Q_o^T Ag_i Q_o``, ``Eg_i' = Eg_i Q_o``,
+    ``D_i' = D_i Q_o``, and a regulator for the reduced spec (it measures
+    ``e`` only) regulates the given one.
+
+    Returns
+    -------
+    (spec, Q_o)
+        The spec unchanged and ``None`` when nothing is removed.
+    """
+    ng = spec.ng
+    if ng == 0:
+        return spec, None
+    U = sp.intersection(*[sp.kernel(np.vstack([mo.Eg, mo.D])) for mo in spec.modes])
+    for _ in range(ng):
+        if sp.dim(U) == 0:
+            break
+        nxt = sp.intersection(U, *[sp.inverse_image(mo.Ag, U) for mo in spec.modes])
+        if sp.dim(nxt) == sp.dim(U):
+            break
+        U = nxt
+    if sp.dim(U) == 0:
+        return spec, None
+    Qo = sp.complement(U)
+    modes = tuple(dataclasses.replace(mo, Ag=Qo.T @ mo.Ag @ Qo, Eg=mo.Eg @ Qo, D=mo.D @ Qo) for mo in spec.modes)
+    return dataclasses.replace(spec, modes=modes, published=None), Qo
+
+
+def _pbh_failures(As, Bs, dual):
+    """Per-mode PBH test: eigenvalues on or outside the unit circle that ``B`` cannot reach (``dual``: ``E`` cannot see)."""
+    out = []
+    for i, (A, B) in enumerate(zip(As, Bs), start=1):
+        for lam in np.linalg.eigvals(A):
+            if abs(lam) < 1 - 1e-9:
+                continue
+            M = np.vstack([A - lam * np.eye(A.shape[0]), B]) if dual else np.hstack([A - lam * np.eye(A.shape[0]), B])
+            if np.linalg.matrix_rank(M, 1e-8 * max(1.0, np.linalg.norm(A))) < A.shape[0]:
+                out.append(f"mode {i}: eigenvalue {lam:.4g}")
+    return out
+
+
+def _rates(res):
+    """One line per LMI rate: requested, used, certified (and why they differ)."""
+    line = f"requested {res.alpha_requested:g}, used {res.alpha_used:.4f}, certified {res.rate:.4f}"
+    if res.note:
+        line += (f" ({res.alpha_requested:g} is not reachable: the best reachable is about "
+                 f"{res.best_reachable:.4f}; the gains were computed for the used rate, and the rate certified "
+                 "for them can be faster)")
+    return line
+
+
+def _diagnose(exc, As, Bs, dual):
+    """Say what failed: a mode that is not stabilizable/detectable on its own, or no common Lyapunov function."""
+    bad = _pbh_failures(As, Bs, dual)
+    if bad:
+        what = "not seen by e (not detectable)" if dual else "not reachable by u (not stabilizable)"
+        return f"{exc}; {what} in " + ", ".join(bad)
+    return (f"{exc}; every mode is {'detectable' if dual else 'stabilizable'} on its own: what fails is a common "
+            "quadratic Lyapunov function for the closed modes (the LMI found none)")
+
+
 def _check_solvability(spec, feedback_options, observer_options, internal, progress):
+    spec, Qo = minimal_exosystem(spec)
     n, ng, n_e = spec.n, spec.ng, spec.n_e
     progress("subspaces")
     Ae, Be, Ee = spec.extended()
@@ -351,23 +452,20 @@ def _check_solvability(spec, feedback_options, observer_options, internal, progr
         cond_d = _not_computed("detectability", TITLES["detectability"], why)
     else:
         progress("state-feedback LMI")
+        As, Bs = [mo.A for mo in spec.modes], [mo.B for mo in spec.modes]
         try:
-            feedback = state_feedback_gains([mo.A for mo in spec.modes], [mo.B for mo in spec.modes],
-                                            feedback_options, what="state feedback")
-            cond_s = Condition("stabilizability", TITLES["stabilizability"], True,
-                               f"rate {feedback.rate:.4f} certified (requested {feedback.alpha_requested:g})"
-                               + (f"; {feedback.note}" if feedback.note else ""))
+            feedback = state_feedback_gains(As, Bs, feedback_options, what="state feedback")
+            cond_s = Condition("stabilizability", TITLES["stabilizability"], True, _rates(feedback), necessary=False)
         except SolverError as exc:
-            cond_s = Condition("stabilizability", TITLES["stabilizability"], False, str(exc))
+            cond_s = Condition("stabilizability", TITLES["stabilizability"], False, _diagnose(exc, As, Bs, False),
+                               necessary=False)
         progress("output-injection LMI")
         try:
             observer = output_injection_gains(Ae, Ee, observer_options, what="output injection")
-            cond_d = Condition("detectability", TITLES["detectability"], True,
-                               f"rate {observer.rate:.4f} certified (requested {observer.alpha_requested:g})"
-                               + (f"; {observer.note}" if observer.note else ""))
+            cond_d = Condition("detectability", TITLES["detectability"], True, _rates(observer), necessary=False)
         except SolverError as exc:
-            cond_d = Condition("detectability", TITLES["detectability"], False,
-                               str(exc) + "; the error does not reveal every exosystem and plant mode")
+            cond_d = Condition("detectability", TITLES["detectability"], False, _diagnose(exc, Ae, Ee, True),
+                               necessary=False)
     conds = [cond_i, cond_ii, cond_eq, cond_s, cond_d]
 
     comparisons = {}
@@ -384,4 +482,4 @@ def _check_solvability(spec, feedback_options, observer_options, internal, progr
             comparisons[label] = float(np.max(sp.principal_angles(mine, ref)))
     return SolvabilityReport(conditions=tuple(conds), V_R_star=V_R, V_R_star_steps=tuple(steps), P=P, K=K, V=V,
                              regulator_equations=eqs, feedback=feedback, observer=observer,
-                             comparisons=comparisons)
+                             comparisons=comparisons, spec=spec, exosystem_basis=Qo)

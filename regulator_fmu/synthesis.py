@@ -83,32 +83,36 @@ def synthesize(spec, options=None, report=None, progress=None):
     ------
     NotSolvableError
         When a required condition fails; ``exc.report`` has the details.
+    NotSolvableError
+        Also when only a sufficient assumption of the construction fails
+        (the message says so: the problem may be solvable by another regulator).
     SolverError
-        When the assembled loop fails the certificate check that
-        :func:`~regulator_fmu.verification.verify` applies (same tolerance policy).
+        When the assembled loop fails the block-triangular proof that
+        :func:`~regulator_fmu.verification.verify` applies, or a numerical step fails.
     LMISizeError
         When an LMI would not fit in memory (``options.force`` overrides).
     """
     options = SynthesisOptions() if options is None else options
     with blas_threads():
-        return _synthesize(spec, options, report, Progress(progress))
+        try:
+            return _synthesize(spec, options, report, Progress(progress))
+        except (np.linalg.LinAlgError, ArithmeticError) as exc:
+            raise SolverError(f"synthesis failed numerically: {exc}") from None
 
 
 def _synthesize(spec, options, report, progress):
-    from .verification import structured_certificate
+    from .lyapunov import structured_certificate
 
     if report is None:
         report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"), progress=progress)
     if not report.solvable:
-        failed = report.failed
-        raise NotSolvableError(
-            "the regulator problem is not solvable: "
-            + "; ".join(f"{c.title} fails ({c.detail})" for c in failed),
-            report,
-        )
+        raise NotSolvableError(report.summary(), report)
+    # the conditions were checked on the minimal exosystem; the regulator is built for it
+    work = report.spec if report.spec is not None else spec
+    Qo = report.exosystem_basis
     eqs = report.regulator_equations
     Pi = eqs.Pi
-    Ae, Be, Ee = spec.extended()
+    Ae, Be, Ee = work.extended()
     F_x = report.feedback.gains
     G_e = report.observer.gains
     F_e, N, M, L, K = [], [], [], [], []
@@ -129,14 +133,21 @@ def _synthesize(spec, options, report, progress):
     }
     notes = tuple(x for x in (report.feedback.note, report.observer.note) if x)
     notes += tuple(f"{c.title}: {c.detail}" for c in report.conditions if not c.required and not c.holds)
+    Gammas = tuple(eqs.Gammas)
+    if Qo is not None:
+        # Π and Γ_i act on the given exosystem state through xo = Q_o^T xg
+        notes += (f"minimal exosystem: {spec.ng - work.ng} exosystem state(s) that drive nothing and are seen "
+                  f"nowhere were removed; the regulator has order {work.n_e}",)
+        Pi, Gammas = Pi @ Qo.T, tuple(G @ Qo.T for G in Gammas)
     design = Design(N=tuple(N), M=tuple(M), L=tuple(L), K=tuple(K), sampling_time=spec.sampling_time,
-                    F_e=tuple(F_e), G_e=tuple(G_e), F_x=tuple(F_x), Gamma=tuple(eqs.Gammas), Pi=Pi,
+                    F_e=tuple(F_e), G_e=tuple(G_e), F_x=tuple(F_x), Gamma=Gammas, Pi=Pi,
                     certificates=certificates, spec=spec, report=report.to_dict(), notes=notes)
-    # the loop is checked with verify's own certificate and policy: synthesis never claims what verify rejects
+    # the loop is proved with verify's own block-triangular proof: synthesis never claims what verify rejects
     progress("loop certificate")
     loop = structured_certificate(spec, design)
-    if loop is None or not loop[1].ok:
-        reason = loop[1].reason if loop is not None else "no block-diagonal weighting certifies the loop"
+    if loop is None or not loop.ok:
+        reason = loop.reason if loop is not None else "the design carries no block certificates"
         raise SolverError(f"the synthesized loop is not certified: {reason}")
-    certificates["rate_loop"] = loop[1].rate
+    certificates["rate_loop"] = loop.rate
+    certificates["proof_loop"] = loop.method
     return design

@@ -3,50 +3,53 @@
 Checks, never trusting a solver's word:
 
 1. stability of plant + regulator with the exosystem off under arbitrary
-   switching, by one of two certificate kinds, each re-checked by
-   eigenvalues in numpy under the tolerance policy of
-   :mod:`regulator_fmu.certificates` (the one synthesis uses):
+   switching, by a certificate **proved** in exact or verified arithmetic
+   (:mod:`regulator_fmu.proof`; "certified" means that proof passed):
 
+   - ``"block-triangular"``: for a synthesized design, the loop in error
+     coordinates is proved block by block from the design's feedback and
+     observer Lyapunov matrices (:func:`~regulator_fmu.lyapunov.structured_certificate`);
    - ``"common quadratic"``: one ``P > 0`` with ``Â_i^T P Â_i < rate^2 P``
-     for every mode (the block-triangular ``"structured"`` certificate of a
-     synthesized design, else an LMI, solved in the given coordinates and,
-     if that fails, in balanced ones);
+     for every mode (LMI, given coordinates, then balanced ones);
    - ``"switched quadratic"``: ``P_1, ..., P_N > 0`` with
      ``Â_i^T P_j Â_i < rate^2 P_i`` for all ``i, j`` (Daafouz, Riedinger and
      Iung 2002), less conservative than one common ``P``;
 
-2. bounds on the joint spectral radius of ``{Â_i}``: a lower bound from
-   spectral radii of all primitive products (Lyndon words) of length up to
-   ``depth``, within a time budget, with the word that attains it (a bound
-   ``>= 1`` proves instability for the periodic switching signal repeating
-   that word), and an upper bound, the certified rate;
+2. bounds on the joint spectral radius of ``{Â_i}`` (:mod:`regulator_fmu.jsr`):
+   a rigorous lower bound from the best primitive products re-evaluated in
+   interval arithmetic (``>= 1`` proves instability for the periodic signal
+   repeating the witness word, and then nothing is certified), and the
+   proven rate as upper bound, refined by products in the certified norm;
 3. the structural part, as residuals: the closed-loop regulator equations
    with a common ``Π_cl`` (``e -> 0`` for every exosystem signal and every
    switching signal once the loop is stable) and, for synthesized designs,
    ``(A_e,i + B_e,i F_e,i) V ⊆ V`` and ``V ⊆ ker E_e,i``.
 """
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import matrix_balance
 
-from plant_fmu.errors import SpecError
+from plant_fmu.errors import SolverError
 
-from . import sdp
 from . import subspaces as sp
 from .runtime import Progress, blas_threads
-from .certificates import (check_certificate, check_switched_certificate,
-                           common_lyapunov_margins)
+from .certificates import RATE_MARGIN
+from .closed_loop import closed_loop_matrices, exact_loop_matrices
+from .jsr import jsr_lower, jsr_lower_bound, product_upper_bound, validate_depth
+from .lyapunov import find_common_lyapunov, find_switched_lyapunov, lmi_search, structured_certificate
+from .numerics import sylvester_lstsq
+from .proof import prove_common, prove_switched
 
 __all__ = ["Verification", "verify", "closed_loop_matrices", "jsr_lower_bound", "find_common_lyapunov",
            "find_switched_lyapunov", "structured_certificate", "STRUCTURAL_TOL", "JSR_MAX_SECONDS"]
 
 STRUCTURAL_TOL = 1e-8
 JSR_MAX_SECONDS = 30.0
+#: largest loop order for which the upper bound is refined by products of length 2 in the certified norm
+PRODUCT_BOUND_MAX_ORDER = 40
 
-COMMON, SWITCHED, NONE = "common quadratic", "switched quadratic", "none"
+COMMON, SWITCHED, BLOCK, NONE = "common quadratic", "switched quadratic", "block-triangular", "none"
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,27 +59,30 @@ class Verification:
     Attributes
     ----------
     certified : bool
-        Stability certified and structural residual at most ``STRUCTURAL_TOL``.
+        Stability proved, no proof of instability, and structural residual at most ``STRUCTURAL_TOL``.
     stable_certified : bool
-        A certificate passed the eigenvalue check and the tolerance policy.
+        A certificate passed its exact proof with a rate ``<= 1 - RATE_MARGIN``.
     regulates : bool
         Structural residual at most ``STRUCTURAL_TOL``.
     certificate_kind : str
-        ``"common quadratic"``, ``"switched quadratic"`` or ``"none"``.
+        ``"block-triangular"``, ``"common quadratic"``, ``"switched quadratic"`` or ``"none"``.
     certificate_source : str
-        ``"structured"`` (block-triangular certificate from the design's
-        synthesis data), ``"lmi"``, ``"lmi, balanced coordinates"`` or ``"none"``.
+        ``"structured"`` (the design's synthesis data), ``"lmi"``,
+        ``"lmi, balanced coordinates"`` or ``"none"``.
     lyapunov_matrices : tuple of ndarray
-        The certificate: ``(P,)`` for a common one, ``(P_1, ..., P_N)`` for a
-        switched one (in the loop's coordinates), empty without one.
+        ``(P,)`` for a common certificate, ``(P_1, ..., P_N)`` for a switched
+        one, ``(P_feedback, S_observer)`` for a block-triangular one; empty without one.
     lyapunov : ndarray or None
         ``P`` of a common certificate (``None`` otherwise).
     condition_number : float or None
-        Largest condition number of the checked matrices.
+        Largest condition number of the certificate's matrices.
+    proof : str
+        Which proof ran (empty without a certificate).
     margins : tuple of float
-        Largest eigenvalue of ``Â_i^T P_j Â_i - P_i`` per checked pair (all negative).
+        Largest eigenvalue of ``Â_i^T P_j Â_i - P_i`` per checked pair (common and switched kinds).
     jsr_lower, jsr_upper : float
-        JSR bounds (``jsr_upper`` is ``None`` without a certificate).
+        Proven JSR bounds (``jsr_upper`` is the proven rate, possibly refined; ``None`` without a certificate).
+    jsr_upper_source : str
     witness : tuple of int
         A primitive word of modes (1-based) whose product attains ``jsr_lower``.
     depth : int
@@ -110,6 +116,13 @@ class Verification:
     depth_requested: int = None
     jsr_complete: bool = True
     reason: str = ""
+    proof: str = ""
+    jsr_upper_source: str = ""
+
+    @property
+    def jsr_gap(self):
+        """``jsr_upper - jsr_lower`` (``None`` without an upper bound)."""
+        return None if self.jsr_upper is None else self.jsr_upper - self.jsr_lower
 
     def to_dict(self):
         """JSON form (without the matrices)."""
@@ -119,10 +132,13 @@ class Verification:
             "regulates": self.regulates,
             "certificate_kind": self.certificate_kind,
             "certificate_source": self.certificate_source,
+            "proof": self.proof,
             "condition_number": self.condition_number,
             "margins": list(self.margins),
             "jsr_lower": self.jsr_lower,
             "jsr_upper": self.jsr_upper,
+            "jsr_upper_source": self.jsr_upper_source,
+            "jsr_gap": self.jsr_gap,
             "witness": list(self.witness),
             "depth": self.depth,
             "depth_requested": self.depth_requested,
@@ -136,19 +152,24 @@ class Verification:
         """Human-readable verdict."""
         if self.stable_certified:
             how = (f" ({self.certificate_kind} Lyapunov function from the {self.certificate_source} certificate, "
-                   f"eigenvalue-checked, condition number {self.condition_number:.1e})")
+                   f"proved: {self.proof}; condition number {self.condition_number:.1e})")
         else:
             how = ""
         searched = f"products up to length {self.depth}"
-        if not self.jsr_complete:
+        if self.depth_requested is None:
+            searched += " (as far as the search's time budget allowed)"
+        elif not self.jsr_complete:
             searched += f" of the requested {self.depth_requested}: the time budget ran out"
+        upper = "none"
+        if self.jsr_upper is not None:
+            upper = f"{self.jsr_upper:.6f} ({self.jsr_upper_source}); gap {self.jsr_gap:.2e}"
         lines = [
             ("CERTIFIED" if self.certified else "NOT CERTIFIED")
             + f": closed loop {'stable under arbitrary switching' if self.stable_certified else 'not certified stable'}"
             + how,
-            f"  JSR lower bound {self.jsr_lower:.6f} (word {' '.join(map(str, self.witness))}, {searched})"
+            f"  JSR lower bound {self.jsr_lower:.6f} (proved; word {' '.join(map(str, self.witness))}, {searched})"
             + ("  -> unstable for the periodic signal repeating this word" if self.jsr_lower >= 1 else ""),
-            "  JSR upper bound " + (f"{self.jsr_upper:.6f} (certified rate)" if self.jsr_upper is not None else "none"),
+            "  JSR upper bound " + upper,
             f"  structural residual {self.structural_residual:.2e} "
             + ("(error -> 0 for every exosystem signal)" if self.regulates else "(the loop does NOT regulate)"),
         ]
@@ -159,267 +180,10 @@ class Verification:
         return "\n".join(lines)
 
 
-def closed_loop_matrices(spec, design):
-    """``(A_cl, B_cl, C_cl, D_cl)`` per mode of plant + regulator, state ``[x; x_r]``.
-
-    ``ζ(t+1) = A_cl ζ + B_cl xg``, ``e = C_cl ζ + D_cl xg``; with the
-    exosystem off the loop matrices are the ``A_cl`` (the ``Â_i``).
-    """
-    out = []
-    for i, mo in enumerate(spec.modes):
-        N, M, L, K = design.N[i], design.M[i], design.L[i], design.K[i]
-        A_cl = np.block([[mo.A - mo.B @ K @ mo.C, mo.B @ L], [-M @ mo.C, N]])
-        B_cl = np.vstack([mo.D + mo.B @ K @ mo.Eg, M @ mo.Eg])
-        C_cl = np.hstack([-mo.C, np.zeros((spec.p, design.nr))])
-        D_cl = mo.Eg
-        out.append((A_cl, B_cl, C_cl, D_cl))
-    return out
-
-
-@dataclass(frozen=True)
-class _JSRSearch:
-    bound: float
-    word: tuple
-    depth: int
-    depth_requested: int
-    complete: bool
-
-
-def _is_lyndon(w):
-    """True when ``w`` is strictly smaller than each of its proper rotations (so primitive)."""
-    return all(w < w[s:] + w[:s] for s in range(1, len(w)))
-
-
-def _validate_depth(depth):
-    if depth is None:
-        return None
-    if isinstance(depth, bool) or not isinstance(depth, (int, np.integer)) or depth < 1:
-        raise SpecError(f"the JSR depth must be a positive integer; got {depth!r}")
-    return int(depth)
-
-
-def _jsr_search(As, depth=None, max_words=4096, max_seconds=None):
-    N = len(As)
-    depth = _validate_depth(depth)
-    if depth is None:
-        depth = 1 if N == 1 else max(1, min(12, int(np.floor(np.log(max_words) / np.log(N)))))
-    t0 = time.perf_counter()
-    d = As[0].shape[0]
-    best, word = -1.0, (1,)
-    done = 0
-    # depth-first over words: memory O(depth d^2); lengths are completed one by one
-    for k in range(1, depth + 1):
-        stopped = False
-        stack = [((j,), As[j]) for j in reversed(range(N))]
-        while stack:
-            w, prod = stack.pop()
-            if len(w) == k:
-                if _is_lyndon(w):
-                    rho = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / k) if d else 0.0
-                    if rho > best + 1e-12:
-                        best, word = rho, w
-                if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-                    stopped = True
-                    break
-                continue
-            for j in reversed(range(N)):
-                stack.append((w + (j,), As[j] @ prod))
-        if stopped:
-            break
-        done = k
-    return _JSRSearch(bound=best, word=tuple(j + 1 for j in word), depth=max(done, 1) if done else 0,
-                      depth_requested=depth, complete=done == depth)
-
-
-def jsr_lower_bound(As, depth=None, max_words=4096, max_seconds=None):
-    """Lower bound on the joint spectral radius from products of length up to ``depth``.
-
-    Only primitive words are examined, one per rotation class (Lyndon
-    words): a power of a shorter word has the same ``ρ^(1/k)``, and rotations
-    have the same spectrum.  The witness word is therefore primitive.
-
-    Parameters
-    ----------
-    As : sequence of ndarray
-    depth : int, optional
-        Longest word length (a positive integer); default the largest length
-        with at most ``max_words`` words (at most 12).
-    max_words : int
-    max_seconds : float, optional
-        Time budget; the search stops within the length it is on, and the
-        returned depth is the last length examined completely.
-
-    Returns
-    -------
-    (bound, word, depth)
-        ``word`` a tuple of 1-based modes.
-
-    Raises
-    ------
-    SpecError
-        When ``depth`` is not a positive integer.
-    """
-    res = _jsr_search(As, depth, max_words, max_seconds)
-    return res.bound, res.word, res.depth
-
-
-def structured_certificate(spec, design):
-    """Common P from the block-triangular structure of a synthesized design: ``(P, CertificateCheck)`` or None.
-
-    In coordinates ``(z, ε) = (x, x_r - [x; 0])`` the loop is
-    ``[[A_i + B_i F_x,i, B_i F_e,i], [0, A_e,i + G_e,i E_e,i]]``; with the LMI
-    matrices ``P_1`` and ``S``, ``diag(P_1, k S)`` is a common Lyapunov matrix
-    for ``k`` large enough.  The ``k`` with the smallest rate that passes the
-    tolerance policy is taken (else the best failing one, for its reason).
-    Returns ``None`` when the design carries no synthesis data.
-    """
-    cert = design.certificates or {}
-    if "P_feedback" not in cert or "S_observer" not in cert or design.nr != spec.n_e:
-        return None
-    try:
-        P1 = np.array(cert["P_feedback"], dtype=float)
-        S = np.array(cert["S_observer"], dtype=float)
-    except (TypeError, ValueError):
-        return None
-    n, nr = spec.n, design.nr
-    if P1.shape != (n, n) or S.shape != (nr, nr):
-        return None
-    T = np.block([[np.eye(n), np.zeros((n, nr))], [-np.vstack([np.eye(n), np.zeros((nr - n, n))]), np.eye(nr)]])
-    As = [c[0] for c in closed_loop_matrices(spec, design)]
-    # normalise both blocks to unit smallest eigenvalue so that k weighs them fairly
-    P1 = P1 / np.linalg.eigvalsh(0.5 * (P1 + P1.T))[0]
-    S = S / np.linalg.eigvalsh(0.5 * (S + S.T))[0]
-    best = None
-    for k in 10.0 ** np.arange(-2, 9):
-        Pz = T.T @ np.block([[P1, np.zeros((n, nr))], [np.zeros((nr, n)), k * S]]) @ T
-        chk = check_certificate(Pz, As)
-        key = (not chk.ok, chk.rate)
-        if best is None or key < best[0]:
-            best = (key, Pz, chk)
-    return best[1], best[2]
-
-
-def _balance(As):
-    """Diagonal ``D`` (powers of 2) with ``D^-1 A_i D`` balanced; the scaling is exact in floating point."""
-    S = sum(np.abs(A) for A in As)
-    _, (scale, _) = matrix_balance(S, permute=False, separate=True)
-    return scale
-
-
-def _bisect(solve, lower, first, steps):
-    """``solve(alpha) -> (X, check) or None``; first at ``first``, then ``steps`` bisection steps downwards."""
-    best = solve(first)
-    if best is None:
-        return None
-    lo, hi = max(0.0, min(lower, best[1].rate)), best[1].rate
-    for _ in range(steps):
-        if hi - lo < 1e-4:
-            break
-        mid = 0.5 * (lo + hi)
-        got = solve(mid)
-        if got is None:
-            lo = mid
-        else:
-            hi = min(mid, got[1].rate)
-            if got[1].rate < best[1].rate:
-                best = got
-    return best
-
-
-def _common_lmi(As, lower, steps, eps, force):
-    d = As[0].shape[0]
-    sdp.check_size("common Lyapunov LMI", (d,), [d] * len(As), force=force)
-
-    def solve(alpha):
-        cons = tuple((sdp.Term(0, 1.0, A.T), sdp.Term(0, -alpha ** 2, np.eye(d))) for A in As)
-        res = sdp.solve_lmi(sdp.LMIProblem(dims=(d,), constraints=cons, eps=eps), reltol=1e-5, feastol=1e-7)
-        if res.X is None:
-            return None
-        chk = check_certificate(res.X[0], As)
-        return (res.X[0], chk) if chk.ok else None
-
-    return _bisect(solve, lower, 1.0 - 1e-5, steps)
-
-
-def _switched_lmi(As, lower, steps, eps, force):
-    d, N = As[0].shape[0], len(As)
-    sdp.check_size("switched Lyapunov LMI", (d,) * N, [d] * (N * N), force=force)
-
-    def solve(alpha):
-        cons = tuple((sdp.Term(j, 1.0, A.T), sdp.Term(i, -alpha ** 2, np.eye(d)))
-                     for i, A in enumerate(As) for j in range(N))
-        res = sdp.solve_lmi(sdp.LMIProblem(dims=(d,) * N, constraints=cons, eps=eps), reltol=1e-5, feastol=1e-7)
-        if res.X is None:
-            return None
-        chk = check_switched_certificate(res.X, As)
-        return (res.X, chk) if chk.ok else None
-
-    return _bisect(solve, lower, 1.0 - 1e-5, steps)
-
-
-def _search(As, lower, steps, eps, force, lmi):
-    """Try ``lmi`` in the given coordinates, then in balanced ones; ``(mats, check, coordinates)`` or None."""
-    got = lmi(As, lower, steps, eps, force)
-    if got is not None:
-        return got[0], got[1], "original"
-    D = _balance(As)
-    if np.allclose(D, 1.0):
-        return None
-    Ab = [A / D[:, None] * D[None, :] for A in As]
-    got = lmi(Ab, lower, steps, eps, force)
-    if got is None:
-        return None
-    # x~ = D^-1 x: P = D^-1 P~ D^-1 (the check was made on (P~, D^-1 A D), an exact similarity)
-    mats = got[0] if isinstance(got[0], tuple) else (got[0],)
-    back = tuple(P / D[:, None] / D[None, :] for P in mats)
-    return (back if isinstance(got[0], tuple) else back[0]), got[1], "balanced"
-
-
-def find_common_lyapunov(As, lower=0.0, steps=8, eps=1e-9, force=False):
-    """Search a common quadratic Lyapunov matrix by LMI; return ``(P, rate)`` or ``None``.
-
-    Solves ``Â_i^T P Â_i - alpha^2 P <= -eps I``, ``P >= I`` (one ``d x d``
-    block per mode), first at ``alpha = 1 - 1e-5`` and then bisecting
-    ``alpha`` on ``[lower, rate]`` (``steps`` solves).  When nothing is found
-    in the given coordinates, the search is repeated on the balanced
-    matrices ``D^-1 Â_i D`` (``D`` diagonal, powers of 2) and ``P`` mapped
-    back.  An answer counts only if it passes :func:`check_certificate`.
-
-    Raises
-    ------
-    LMISizeError
-        When the LMI would not fit in memory and ``force`` is false.
-    """
-    got = _search(As, lower, steps, eps, force, _common_lmi)
-    return None if got is None else (got[0], got[1].rate)
-
-
-def find_switched_lyapunov(As, lower=0.0, steps=6, eps=1e-9, force=False):
-    """Search switched quadratic Lyapunov matrices ``P_i``; return ``(Ps, rate)`` or ``None``.
-
-    Solves ``Â_i^T P_j Â_i - alpha^2 P_i <= -eps I`` for all ``i, j`` and
-    ``P_i >= I`` (Daafouz, Riedinger and Iung 2002), with the same bisection
-    and balancing as :func:`find_common_lyapunov`; checked by
-    :func:`check_switched_certificate`.
-    """
-    got = _search(As, lower, steps, eps, force, _switched_lmi)
-    return None if got is None else (got[0], got[1].rate)
-
-
 def _closed_loop_regulator_residual(spec, loops):
     """Relative residual of ``A_cl,i Π + B_cl,i = Π A_g,i``, ``C_cl,i Π + D_cl,i = 0`` (common Π)."""
-    d, ng = loops[0][0].shape[0], spec.ng
-    rows = []
-    rhs = []
-    Ig, Id = np.eye(ng), np.eye(d)
-    for (A_cl, B_cl, C_cl, D_cl), mo in zip(loops, spec.modes):
-        rows.append(np.kron(Ig, A_cl) - np.kron(mo.Ag.T, Id))
-        rhs.append(-B_cl.reshape(-1, order="F"))
-        rows.append(np.kron(Ig, C_cl))
-        rhs.append(-D_cl.reshape(-1, order="F"))
-    Mx, b = np.vstack(rows), np.concatenate(rhs)
-    theta = np.linalg.lstsq(Mx, b, rcond=None)[0]
-    return float(np.linalg.norm(Mx @ theta - b) / max(1.0, np.linalg.norm(b)))
+    modes = [(A_cl, None, mo.Ag, -B_cl, C_cl, -D_cl) for (A_cl, B_cl, C_cl, D_cl), mo in zip(loops, spec.modes)]
+    return sylvester_lstsq(modes, loops[0][0].shape[0])[2]
 
 
 def verify(spec, design, depth=None, use_lmi=True, switched=True, max_seconds=JSR_MAX_SECONDS, force=False,
@@ -455,64 +219,47 @@ def verify(spec, design, depth=None, use_lmi=True, switched=True, max_seconds=JS
         When ``depth`` is not a positive integer.
     LMISizeError
         When a needed LMI would not fit in memory and ``force`` is false.
+    SolverError
+        When a numerical step fails (non-finite loop matrices, a failed factorisation), with the reason.
     """
-    depth = _validate_depth(depth)
+    depth = validate_depth(depth)
     design.check_against(spec)
     with blas_threads():
-        return _verify(spec, design, depth, use_lmi, switched, max_seconds, force, Progress(progress))
+        try:
+            return _verify(spec, design, (depth, max_seconds), (use_lmi, switched, force), Progress(progress))
+        except (np.linalg.LinAlgError, ArithmeticError) as exc:
+            raise SolverError(f"verification failed numerically: {exc}") from None
 
 
-def _verify(spec, design, depth, use_lmi, switched, max_seconds, force, progress):
-    loops = closed_loop_matrices(spec, design)
-    As = [c[0] for c in loops]
-    progress("JSR lower bound")
-    jsr = _jsr_search(As, depth, max_seconds=max_seconds)
-    lower = jsr.bound
-    progress("structured certificate")
-    kind, source, mats, check = NONE, "none", (), None
-    reasons = []
-    got = structured_certificate(spec, design)
-    if got is not None:
-        if got[1].ok:
-            kind, source, mats, check = COMMON, "structured", (got[0],), got[1]
-        else:
-            reasons.append(f"structured certificate: {got[1].reason}")
-    if check is None and lower >= 1:
-        reasons.append(f"JSR lower bound {lower:.6f} >= 1: unstable for the periodic signal repeating the word "
-                       + " ".join(map(str, jsr.word)))
-    elif check is None and use_lmi:
-        progress("common Lyapunov LMI")
-        found = _search(As, lower, 8, 1e-9, force, _common_lmi)
-        if found is not None:
-            kind, mats, check = COMMON, (found[0],), found[1]
-            source = "lmi" if found[2] == "original" else "lmi, balanced coordinates"
-        else:
-            reasons.append("no common quadratic Lyapunov function found (also in balanced coordinates)")
-            if switched and len(As) > 1:
-                progress("switched Lyapunov LMI")
-                found = _search(As, lower, 6, 1e-9, force, _switched_lmi)
-                if found is not None:
-                    kind, mats, check = SWITCHED, tuple(found[0]), found[1]
-                    source = "lmi" if found[2] == "original" else "lmi, balanced coordinates"
-                else:
-                    reasons.append("no switched quadratic Lyapunov function found")
-    elif check is None:
-        reasons.append("no certificate available (LMI search disabled)")
-    stable = check is not None and check.ok
+def _lmi_certificate(As, exact_loops, lower, force, switched):
+    """LMI search (float screen) and exact proof: ``(kind, source, mats, proof, condition) or (None, reason)``."""
+    found = lmi_search(As, lower, 6 if switched else 8, force, switched=switched)
+    what = "switched" if switched else "common"
+    if found is None:
+        return None, f"no {what} quadratic Lyapunov function found (also in balanced coordinates)"
+    mats = tuple(found[0]) if switched else (found[0],)
+    prove = prove_switched if switched else prove_common
+    proof = prove(mats if switched else mats[0], exact_loops, found[1].rate, ceiling=1.0 - RATE_MARGIN)
+    if not proof.ok:
+        return None, f"the LMI's {what} certificate (float rate {found[1].rate:.7f}) failed its exact proof: " \
+                     f"{proof.reason}"
+    source = "lmi" if found[2] == "original" else "lmi, balanced coordinates"
+    return (SWITCHED if switched else COMMON, source, mats, proof, found[1].condition), ""
+
+
+def _margins(kind, mats, As):
     if kind == COMMON:
-        margins = tuple(common_lyapunov_margins(mats[0], As))
-    elif kind == SWITCHED:
-        margins = tuple(float(np.linalg.eigvalsh(A.T @ Pj @ A - mats[i])[-1])
-                        for i, A in enumerate(As) for Pj in mats)
-    else:
-        margins = ()
+        return tuple(float(np.linalg.eigvalsh(A.T @ mats[0] @ A - mats[0])[-1]) for A in As)
+    if kind == SWITCHED:
+        return tuple(float(np.linalg.eigvalsh(A.T @ Pj @ A - mats[i])[-1]) for i, A in enumerate(As) for Pj in mats)
+    return ()
 
-    progress("structural residuals")
+
+def _structural(spec, design, loops):
     residuals = {"closed-loop regulator equations (common Π_cl)": _closed_loop_regulator_residual(spec, loops)}
     if design.Pi is not None and design.F_e is not None and design.nr == spec.n_e:
         Ae, Be, Ee = spec.extended()
-        V = np.vstack([design.Pi, np.eye(spec.ng)])
-        Vo = sp.orth(V)
+        Vo = sp.orth(np.vstack([design.Pi, np.eye(spec.ng)]))
         inv, ker = 0.0, 0.0
         for i in range(spec.n_modes):
             W = (Ae[i] + Be[i] @ design.F_e[i]) @ Vo
@@ -520,15 +267,65 @@ def _verify(spec, design, depth, use_lmi, switched, max_seconds, force, progress
             ker = max(ker, float(np.linalg.norm(Ee[i] @ Vo, 2)))
         residuals["(A_e + B_e F_e) V ⊆ V"] = inv
         residuals["V ⊆ ker E_e"] = ker
+    return residuals
+
+
+def _verify(spec, design, search, options, progress):
+    (depth, max_seconds), (use_lmi, switched, force) = search, options
+    loops = closed_loop_matrices(spec, design)
+    As = [c[0] for c in loops]
+    if not all(np.all(np.isfinite(A)) for A in As):
+        raise SolverError("the closed-loop matrices have non-finite entries (overflowing or NaN gains)")
+    exact_loops = exact_loop_matrices(spec, design)
+    progress("JSR lower bound")
+    low = jsr_lower(As, depth, max_seconds=max_seconds)
+    unstable = low.bound >= 1
+    progress("structured certificate")
+    cert, reasons = None, []  # cert: (kind, source, mats, proof-like, condition)
+    block = structured_certificate(spec, design, exact_loops)
+    if block is not None and block.ok and not unstable:
+        cert = (BLOCK, "structured", block.blocks, block, block.condition)
+    elif block is not None and not block.ok:
+        reasons.append(f"structured certificate: {block.reason}")
+    if unstable:
+        why = (f"JSR lower bound {low.bound:.10f} >= 1, proved in interval arithmetic: unstable for the periodic "
+               "signal repeating the word " + " ".join(map(str, low.word)))
+        if design.certificates:
+            why += ("; the design carries a certificate, which cannot be valid: a proof of stability and a "
+                    "proof of instability exclude each other")
+        reasons.append(why)
+    elif cert is None and use_lmi:
+        progress("common Lyapunov LMI")
+        cert, why = _lmi_certificate(As, exact_loops, low.bound, force, switched=False)
+        if cert is None:
+            reasons.append(why)
+            if switched and len(As) > 1:
+                progress("switched Lyapunov LMI")
+                cert, why = _lmi_certificate(As, exact_loops, low.bound, force, switched=True)
+                if cert is None:
+                    reasons.append(why)
+    elif cert is None:
+        reasons.append("no certificate available (LMI search disabled)")
+    stable = cert is not None and not unstable
+    kind, source, mats, proof, cond = cert if stable else (NONE, "none", (), None, None)
+    upper, upper_source = (proof.rate, f"proven rate of the {kind} certificate") if stable else (None, "")
+    if kind == COMMON and As[0].shape[0] <= PRODUCT_BOUND_MAX_ORDER:
+        progress("JSR upper bound")
+        u2 = product_upper_bound(As, mats[0], 2, max_seconds=min(5.0, max_seconds or 5.0), exact_As=exact_loops)
+        if u2 < upper:
+            upper, upper_source = u2, "products of length 2 in the certified norm, proved"
+
+    progress("structural residuals")
+    residuals = _structural(spec, design, loops)
     structural = max(residuals.values())
     regulates = structural <= STRUCTURAL_TOL
     if not regulates:
         reasons.append(f"structural residual {structural:.1e} > {STRUCTURAL_TOL:g}")
     certified = bool(stable and regulates)
-    return Verification(certified=certified, stable_certified=bool(stable), regulates=regulates,
-                        lyapunov=mats[0] if kind == COMMON else None, certificate_source=source, margins=margins,
-                        jsr_lower=lower, jsr_upper=check.rate if stable else None, witness=jsr.word,
-                        depth=jsr.depth, structural_residual=structural, residuals=residuals,
-                        certificate_kind=kind if stable else NONE, lyapunov_matrices=tuple(mats) if stable else (),
-                        condition_number=check.condition if stable else None, depth_requested=jsr.depth_requested,
-                        jsr_complete=jsr.complete, reason="" if certified else "; ".join(reasons))
+    return Verification(certified=certified, stable_certified=stable, regulates=regulates,
+                        lyapunov=mats[0] if kind == COMMON else None, certificate_source=source,
+                        margins=_margins(kind, mats, As), jsr_lower=low.bound, jsr_upper=upper, witness=low.word,
+                        depth=low.depth, structural_residual=structural, residuals=residuals, certificate_kind=kind,
+                        lyapunov_matrices=tuple(mats), condition_number=cond, depth_requested=low.depth_requested,
+                        jsr_complete=low.complete, reason="" if certified else "; ".join(reasons),
+                        proof=proof.method if stable else "", jsr_upper_source=upper_source)

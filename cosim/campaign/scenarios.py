@@ -179,27 +179,15 @@ def _is_power(w):
 def witness_words(As, max_depth=None, count=8):
     """The worst words of the joint-spectral-radius search of verification, worst first.
 
-    The same search as :func:`regulator_fmu.verification.jsr_lower_bound` (spectral
-    radius of every product of length ``k`` up to ``max_depth``, scored
-    ``rho^(1/k)``, one word per rotation class), keeping the ``count`` worst
-    words instead of the single witness; words that repeat a shorter word are
-    left out.  The first word is verification's witness.
+    :func:`regulator_fmu.jsr.ranked_words`: the one word search (primitive
+    words, one per rotation class, scored ``rho^(1/k)``), keeping the
+    ``count`` best; the first word is verification's witness.
 
     Returns
     -------
     list of (tuple of int, float)
         ``(word, rho^(1/k))``, 1-based modes.
     """
-    from regulator_fmu.verification import jsr_lower_bound
+    from regulator_fmu.jsr import ranked_words
 
-    best, witness, depth = jsr_lower_bound(As, max_depth)
-    scored = {tuple(witness): best}
-    level = [((), np.eye(As[0].shape[0]))]
-    for k in range(1, depth + 1):
-        level = [(w + (j + 1,), A @ Pm) for w, Pm in level for j, A in enumerate(As)]
-        for w, prod in level:
-            if w in scored or (k > 1 and (w != min(w[s:] + w[:s] for s in range(k)) or _is_power(w))):
-                continue
-            scored[w] = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / k)
-    words = sorted(scored.items(), key=lambda wr: (wr[0] != tuple(witness), -wr[1], len(wr[0]), wr[0]))
-    return words[:count]
+    return ranked_words(As, max_depth, count)

@@ -82,18 +82,11 @@ class ClosedLoop:
         With ``e = Eg_i xg - C_i x`` and ``u = L_i xr + K_i e``:
         ``x+ = A_i x + B_i u + D_i xg``, ``xg+ = Ag_i xg``, ``xr+ = N_i xr + M_i e``.
         """
+        from regulator_fmu.closed_loop import augmented_loop
+
         design.check_against(spec)
-        n, ng, nr, p, m = spec.n, spec.ng, design.nr, spec.p, spec.m
-        d = n + ng + nr
-        Phi, E = np.zeros((spec.n_modes, d, d)), np.zeros((spec.n_modes, p, d))
-        for i, mo in enumerate(spec.modes):
-            Ei = np.hstack([-mo.C, mo.Eg, np.zeros((p, nr))])
-            U = np.hstack([np.zeros((m, n + ng)), design.L[i]]) + design.K[i] @ Ei
-            Phi[i, :n] = np.hstack([mo.A, mo.D, np.zeros((n, nr))]) + mo.B @ U
-            Phi[i, n:n + ng, n:n + ng] = mo.Ag
-            Phi[i, n + ng:] = np.hstack([np.zeros((nr, n + ng)), design.N[i]]) + design.M[i] @ Ei
-            E[i] = Ei
-        return cls(Phi=Phi, E=E, n=n, ng=ng, nr=nr)
+        Phi, E = augmented_loop(spec, design)
+        return cls(Phi=Phi, E=E, n=spec.n, ng=spec.ng, nr=design.nr)
 
     @property
     def n_modes(self):
