@@ -94,7 +94,8 @@ def search_words(As, depth=None, max_seconds=None, keep=8):
                     rho = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / k)
                 else:
                     rho = 0.0
-                item = (rho, tuple(-x for x in w))
+                # scores equal to 1e-11 count as ties, and ties go to the shorter, then smaller word
+                item = (round(rho, 11), -k, tuple(-x for x in w), rho)
                 if len(heap) < keep:
                     heapq.heappush(heap, item)
                 elif item > heap[0]:
@@ -105,7 +106,7 @@ def search_words(As, depth=None, max_seconds=None, keep=8):
         if stopped:
             break
         done = k
-    ranked = sorted(((tuple(-x for x in w), s) for s, w in heap), key=lambda ws: (-ws[1], len(ws[0]), ws[0]))
+    ranked = [(tuple(-x for x in w), rho) for _, _, w, rho in sorted(heap, reverse=True)]
     # without a requested depth the budget decides how far it goes: that is complete by definition
     return _Search(words=tuple(ranked), depth=done, depth_requested=requested,
                    complete=requested is None or done == depth)
@@ -120,7 +121,7 @@ def _radius_lower(Aq, word):
         M = Aq[j] * M
     if M.nrows() == 0:
         return 0.0
-    for prec in (64, 160):
+    for prec in (64, 192, 512):
         old = flint.ctx.prec
         flint.ctx.prec = prec
         try:
@@ -191,7 +192,7 @@ def jsr_lower(As, depth=None, max_seconds=None, keep=8, exact_As=None):
         lo = _radius_lower(Aq, w)
         if lo is None:
             continue
-        if not rigorous or lo > best:
+        if not rigorous or lo > best * (1 + 1e-11):
             best, word = lo, w
         rigorous = True
     ranked = tuple((tuple(j + 1 for j in w), s) for w, s in res.words)

@@ -12,7 +12,8 @@ from regulator_fmu import (DecayRateWarning, Design, SynthesisOptions, check_sol
                            find_switched_lyapunov, jsr_lower_bound, sdp, synthesize, verify)
 from regulator_fmu.certificates import (COND_MAX, RATE_MARGIN, check_certificate, check_switched_certificate,
                                         switched_lyapunov_rate)
-from regulator_fmu.verification import _balance, _is_lyndon
+from regulator_fmu.jsr import _is_lyndon
+from regulator_fmu.numerics import balancing as _balance
 
 # a pair stable under arbitrary switching with no common quadratic Lyapunov function
 # (found by search; Clarabel confirms the common LMI infeasible even at rate 1 below)

@@ -77,8 +77,17 @@ def test_synthesized_regulator_is_certified(example_spec, example_design):
     assert v.structural_residual < 1e-10
     assert v.jsr_lower <= v.jsr_upper < 1
     from regulator_fmu import closed_loop_matrices
+    # proved block by block, from well-conditioned feedback and observer matrices
+    assert v.certificate_kind == "block-triangular" and v.condition_number <= 1e6
+    P1, S = v.lyapunov_matrices
+    n, nr = example_spec.n, example_design.nr
+    T = np.eye(n + nr)
+    T[n:2 * n, :n] = -np.eye(n)  # (z, eps) = (x, x_r - [x; 0])
     for A_cl, *_ in closed_loop_matrices(example_spec, example_design):
-        assert np.linalg.eigvalsh(A_cl.T @ v.lyapunov @ A_cl - v.lyapunov)[-1] < 0
+        Mz = T @ A_cl @ np.linalg.inv(T)
+        F, H = Mz[:n, :n], Mz[n:, n:]
+        assert np.abs(Mz[n:, :n]).max() < 1e-12  # block-triangular up to rounding
+        assert np.linalg.eigvalsh(F.T @ P1 @ F - P1)[-1] < 0 and np.linalg.eigvalsh(H.T @ S @ H - S)[-1] < 0
     # the regulator has the paper's structure
     Ae, Be, Ee = example_spec.extended()
     for i in range(2):

@@ -36,7 +36,6 @@ def test_random_solvable_systems(n, m, p, modes, exo, seed):
 @pytest.mark.parametrize("make,key", [
     (fewer_inputs_than_outputs, "i"),
     (different_steady_states, "regulator_equations"),
-    (undetectable_exosystem, "detectability"),
     (unstabilizable_plant, "stabilizability"),
 ])
 @pytest.mark.parametrize("seed", [0, 1])
@@ -48,6 +47,28 @@ def test_unsolvable_systems_name_the_condition(make, key, seed):
     assert not report.solvable
     assert report.failed[0].key == key
     assert report.failed[0].title in str(info.value)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_exosystem_state_seen_nowhere_is_removed_and_the_spec_solved(seed):
+    # a constant exosystem state that drives nothing and is seen nowhere: not a reason to refuse
+    spec = undetectable_exosystem(seed)
+    design = synthesize(spec)
+    assert design.nr == spec.n + spec.ng - 1 and any("minimal exosystem" in note for note in design.notes)
+    assert design.Pi.shape == (spec.n, spec.ng)
+    v = verify(spec, design)
+    assert v.certified, v.text()
+
+
+def test_only_a_sufficient_assumption_failing_is_not_called_unsolvable():
+    spec = unstabilizable_plant(0)
+    with pytest.raises(NotSolvableError) as info:
+        synthesize(spec)
+    msg = str(info.value)
+    assert "sufficient assumption fails" in msg and "not solvable" not in msg
+    assert info.value.report.verdict == "construction fails"
+    # and the diagnosis names the unreachable eigenvalue
+    assert "not reachable by u" in msg and "1.5" in msg
 
 
 def test_regulator_equations_failure_has_numbers():
