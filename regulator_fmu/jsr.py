@@ -20,6 +20,7 @@
 """
 
 import heapq
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -83,13 +84,18 @@ def search_words(As, depth=None, max_seconds=None, keep=8):
     done = 0
     stopped = False
     for k in range(1, depth + 1):
-        stack = [((j,), Ab[j]) for j in reversed(range(N))]
+        # Fredricksen-Kessler-Maiorana: pre-necklaces depth first, so only prefixes of Lyndon words are formed
+        stack = [((), 1, None)]
         while stack:
-            w, prod = stack.pop()
-            if len(w) < k:
-                stack.extend((w + (j,), Ab[j] @ prod) for j in reversed(range(N)))
+            w, p, prod = stack.pop()
+            t = len(w) + 1
+            if t <= k:
+                base = w[t - p - 1] if t - p - 1 >= 0 else 0
+                kids = [(w + (j,), t, Ab[j] if prod is None else Ab[j] @ prod) for j in range(N - 1, base, -1)]
+                stack.extend(kids)
+                stack.append((w + (base,), p, Ab[base] if prod is None else Ab[base] @ prod))
                 continue
-            if _is_lyndon(w):
+            if p == k:  # a Lyndon word
                 if d and np.all(np.isfinite(prod)):
                     rho = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / k)
                 else:
@@ -112,6 +118,20 @@ def search_words(As, depth=None, max_seconds=None, keep=8):
                    complete=requested is None or done == depth)
 
 
+def _lyndon_words(N, k):
+    """The Lyndon words of length ``k`` over ``0..N-1`` in lexicographic order (Duval's successor)."""
+    w = [-1]
+    while w:
+        w[-1] += 1
+        if len(w) == k:
+            yield tuple(w)
+        m = len(w)
+        while len(w) < k:
+            w.append(w[-m])
+        while w and w[-1] == N - 1:
+            w.pop()
+
+
 def _radius_lower(Aq, word):
     """Rigorous lower bound of ``ρ(A_w)^(1/k)`` from exact products and eigenvalue enclosures; None if it fails."""
     import flint
@@ -125,8 +145,11 @@ def _radius_lower(Aq, word):
         old = flint.ctx.prec
         flint.ctx.prec = prec
         try:
-            ev = flint.acb_mat(M).eig(multiple=True)
-            lo = max((abs(e).lower() for e in ev), default=flint.arb(0))
+            # enclosures that could not be isolated come back indeterminate; every finite one holds an eigenvalue
+            ev = [e for e in flint.acb_mat(M).eig(nonstop=True) if e.is_finite()]
+            if not ev:
+                continue
+            lo = max(abs(e).lower() for e in ev)
             root = flint.arb(lo) ** (flint.arb(1) / len(word)) if lo > 0 else flint.arb(0)
             val = float(root.lower())
         except (ValueError, ArithmeticError):
@@ -186,7 +209,12 @@ def jsr_lower(As, depth=None, max_seconds=None, keep=8, exact_As=None):
         Aq = list(exact_As)
     t0 = time.perf_counter()
     best, word, rigorous = 0.0, res.words[0][0] if res.words else (0,), False
-    for k, (w, _score) in enumerate(res.words):
+    # the float ranking can be wrong in ill-conditioned coordinates: after the best words of the search,
+    # every short Lyndon word (by length) is re-evaluated while the budget lasts
+    seen = {w for w, _ in res.words}
+    short = (w for k in range(1, res.depth + 1) for w in _lyndon_words(len(As), k) if w not in seen)
+    candidates = itertools.chain((w for w, _ in res.words), short)
+    for k, w in enumerate(candidates):
         if k and time.perf_counter() - t0 > RIGOROUS_SECONDS:
             break
         lo = _radius_lower(Aq, w)
