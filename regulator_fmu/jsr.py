@@ -141,23 +141,38 @@ def _radius_lower(Aq, word):
         M = Aq[j] * M
     if M.nrows() == 0:
         return 0.0
-    for prec in (64, 192, 512):
+    for prec in (64, 192):
         old = flint.ctx.prec
         flint.ctx.prec = prec
         try:
             # enclosures that could not be isolated come back indeterminate; every finite one holds an eigenvalue
             ev = [e for e in flint.acb_mat(M).eig(nonstop=True) if e.is_finite()]
-            if not ev:
-                continue
-            lo = max(abs(e).lower() for e in ev)
-            root = flint.arb(lo) ** (flint.arb(1) / len(word)) if lo > 0 else flint.arb(0)
-            val = float(root.lower())
+            lo = max((abs(e).lower() for e in ev), default=None)
+            if lo is not None:
+                return _root_down(lo, len(word))
         except (ValueError, ArithmeticError):
-            continue
+            pass
         finally:
             flint.ctx.prec = old
-        return math.nextafter(val, -math.inf) if val > 0 else 0.0
-    return None
+    # clusters and exact multiple eigenvalues: the roots of the exact characteristic polynomial
+    try:
+        poly = M.charpoly()
+        num = poly.numer() if hasattr(poly, "numer") else poly
+        roots = num.complex_roots()
+        lo = max(abs(r).lower() for r, _mult in roots)
+        return _root_down(lo, len(word))
+    except (ValueError, ArithmeticError):
+        return None
+
+
+def _root_down(lo, k):
+    """A float not above ``lo^(1/k)`` (``lo`` an arb lower end)."""
+    import flint
+
+    if not lo > 0:
+        return 0.0
+    root = flint.arb(lo) ** (flint.arb(1) / k)
+    return max(0.0, math.nextafter(float(root.lower()), -math.inf))
 
 
 @dataclass(frozen=True)
