@@ -9,7 +9,8 @@
   runs out.  The best words are kept, ranked.
 - **Rigorous lower bound** (:func:`jsr_lower`): the best words' products are
   formed exactly over the rationals and their eigenvalues enclosed in
-  interval arithmetic (``flint.acb_mat.eig``); the bound is the lower end of
+  interval arithmetic (the roots of the exact characteristic polynomial,
+  ``fmpz_poly.complex_roots``); the bound is the lower end of
   the largest modulus, to the power ``1/k``, rounded down.  It is never
   above the truth, and a bound ``>= 1`` proves instability for the periodic
   signal repeating the word.
@@ -141,28 +142,25 @@ def _radius_lower(Aq, word):
         M = Aq[j] * M
     if M.nrows() == 0:
         return 0.0
-    for prec in (64, 192):
-        old = flint.ctx.prec
-        flint.ctx.prec = prec
-        try:
-            # enclosures that could not be isolated come back indeterminate; every finite one holds an eigenvalue
-            ev = [e for e in flint.acb_mat(M).eig(nonstop=True) if e.is_finite()]
-            lo = max((abs(e).lower() for e in ev), default=None)
-            if lo is not None:
-                return _root_down(lo, len(word))
-        except (ValueError, ArithmeticError):
-            pass
-        finally:
-            flint.ctx.prec = old
-    # clusters and exact multiple eigenvalues: the roots of the exact characteristic polynomial
+    # the roots of the exact characteristic polynomial, isolated rigorously (multiple roots included); faster
+    # than acb_mat.eig on loops, whose clustered eigenvalues defeat the isolation
     try:
         poly = M.charpoly()
-        num = poly.numer() if hasattr(poly, "numer") else poly
-        roots = num.complex_roots()
+        roots = poly.numer().complex_roots()
         lo = max(abs(r).lower() for r, _mult in roots)
         return _root_down(lo, len(word))
     except (ValueError, ArithmeticError):
+        pass
+    old = flint.ctx.prec
+    flint.ctx.prec = 128
+    try:
+        ev = [e for e in flint.acb_mat(M).eig(nonstop=True) if e.is_finite()]
+        lo = max((abs(e).lower() for e in ev), default=None)
+        return None if lo is None else _root_down(lo, len(word))
+    except (ValueError, ArithmeticError):
         return None
+    finally:
+        flint.ctx.prec = old
 
 
 def _root_down(lo, k):

@@ -28,6 +28,8 @@ from fractions import Fraction
 import numpy as np
 from scipy.linalg import eigh
 
+from plant_fmu.errors import SolverError
+
 __all__ = ["ProofResult", "exact", "is_positive_definite_exact", "prove_common", "prove_switched",
            "prove_norm_bound", "norm_estimate", "dyadic_up", "METHOD", "EXACT_LDL_MAX_ORDER"]
 
@@ -80,11 +82,17 @@ class ProofResult:
 
 
 def exact(A):
-    """The exact rational matrix (``flint.fmpq_mat``) of a float array (every double is a dyadic rational)."""
+    """The exact rational matrix (``flint.fmpq_mat``) of a float array (every double is a dyadic rational).
+
+    Raises
+    ------
+    SolverError
+        For a non-finite entry.
+    """
     flint = _flint()
     A = np.atleast_2d(np.asarray(A, dtype=float))
     if not np.all(np.isfinite(A)):
-        raise ValueError("non-finite entry")
+        raise SolverError("a matrix to be proved has a non-finite entry")
     r, c = A.shape
     return flint.fmpq_mat(r, c, [flint.fmpq(*float(x).as_integer_ratio()) for x in A.ravel()])
 
@@ -237,7 +245,7 @@ def prove_common(P, As, estimate, ceiling=None):
     try:
         Pq = _sym_exact(P)
         Aq = [_as_exact(A) for A in As]
-    except ValueError:
+    except SolverError:
         return ProofResult(False, float("inf"), METHOD, "a matrix has a non-finite entry")
     return _prove([(Pq, Pq, A) for A in Aq], [Pq], estimate, ceiling, "the Lyapunov matrix")
 
@@ -247,7 +255,7 @@ def prove_switched(Ps, As, estimate, ceiling=None):
     try:
         Pq = [_sym_exact(P) for P in Ps]
         Aq = [_as_exact(A) for A in As]
-    except ValueError:
+    except SolverError:
         return ProofResult(False, float("inf"), METHOD, "a matrix has a non-finite entry")
     pairs = [(Pq[i], Pj, A) for i, A in enumerate(Aq) for Pj in Pq]
     return _prove(pairs, Pq, estimate, ceiling, "Lyapunov matrix")
