@@ -41,7 +41,7 @@ def case(name, spec, ldl):
 
     design, t_syn = _time(lambda: synthesize(spec))
     loops, t_exact = _time(lambda: exact_loop_matrices(spec, design))
-    proof, t_block = _time(lambda: structured_certificate(spec, design, loops))
+    proof, t_block = _time(lambda: structured_certificate(spec, design))
     As = [c[0] for c in closed_loop_matrices(spec, design)]
     low, t_jsr = _time(lambda: jsr_lower(As))
     d = As[0].shape[0]

@@ -167,17 +167,51 @@ def _rho_upper(a, b, g, delta):
     return math.nextafter(float(r.upper()), math.inf)
 
 
-def structured_certificate(spec, design, exact_loops=None):
+def _blocks(mo, N, M, L, K, n, exact):
+    """``(F, G, Δ, H)`` of one mode in error coordinates, as floats or (``exact``) as fmpq_mat.
+
+    ``F = A' + (BL) J``, ``G = BL``, ``Δ = N J - M C - J F``, ``H = N - J G`` with
+    ``A' = A - B K C`` and ``J = [I_n; 0]``: the blocks of ``T Â T^-1``.
+    """
+    nr = N.shape[0]
+    J = np.vstack([np.eye(n), np.zeros((nr - n, n))])
+    if exact:
+        from .proof import exact as q
+
+        A, B, C, Nq, Mq, Lq, Kq, Jq = (q(X) for X in (mo.A, mo.B, mo.C, N, M, L, K, J))
+        G = B * Lq
+        F = A - B * Kq * C + G * Jq
+        return F, G, Nq * Jq - Mq * C - Jq * F, Nq - Jq * G
+    G = mo.B @ L
+    F = mo.A - mo.B @ K @ mo.C + G @ J
+    return F, G, N @ J - M @ mo.C - J @ F, N - J @ G
+
+
+def _loose_norm(X, Pfrom_min, Pto):
+    """Proven ``||X||_{Pfrom->Pto} <= ||X||_F sqrt(||Pto||_F / λ_min(Pfrom))`` (cheap; for the rounding residue)."""
+    from fractions import Fraction
+
+    from .proof import frobenius_squared
+
+    if Pfrom_min <= 0:
+        return float("inf")
+    val = frobenius_squared(X) * Fraction(math.sqrt(float(frobenius_squared(Pto))) * (1 + 1e-15)) \
+        / Fraction(Pfrom_min)
+    return math.nextafter(math.sqrt(float(val)) * (1 + 1e-15), math.inf)
+
+
+def structured_certificate(spec, design):
     """The block-triangular proof of a synthesized design's loop: a :class:`BlockProof`, or ``None``.
 
     ``None`` when the design carries no synthesis data (``P_feedback``,
-    ``S_observer``) or the regulator is smaller than the plant.
-    ``exact_loops``: the exact ``Â_i`` when the caller has them.
+    ``S_observer``) or the regulator is smaller than the plant.  The
+    rounding residue ``δ`` is first bounded cheaply (Frobenius norms and a
+    proven smallest eigenvalue); only if that bound costs the rate is it proved tightly.
     """
     import time
 
-    from .closed_loop import error_coordinates, exact_loop_matrices, sub
-    from .proof import METHOD, _sym_exact, _to_float, is_positive_definite_exact, norm_estimate, prove_norm_bound
+    from .proof import (METHOD, _sym_exact, _to_float, is_positive_definite_exact, lambda_min_lower,
+                        norm_estimate, prove_norm_bound)
 
     cert = design.certificates or {}
     if "P_feedback" not in cert or "S_observer" not in cert:
@@ -200,28 +234,37 @@ def structured_certificate(spec, design, exact_loops=None):
 
     if not (np.all(np.isfinite(P1)) and np.all(np.isfinite(S))):
         return fail("the design's P_feedback or S_observer has a non-finite entry")
-    loops = exact_loops if exact_loops is not None else exact_loop_matrices(spec, design)
-    T, Ti = error_coordinates(n, nr)
     P1q, Sq = _sym_exact(P1), _sym_exact(S)
     for name, Pq in (("P_feedback", P1q), ("S_observer", Sq)):
         if not is_positive_definite_exact(Pq):
             return fail(f"the design's {name} is not proved positive definite")
-    z, e = range(n), range(n, n + nr)
-    # (block, P_from, P_to, name): the norm of each block between the two weighted norms
+    p1_min = lambda_min_lower(P1q)
     worst = {"a": 0.0, "b": 0.0, "g": 0.0, "delta": 0.0}
-    for Aq in loops:
-        M = T * Aq * Ti
-        for key, rows, cols, (Pf, Pfq), (Pt, Ptq) in (("a", z, z, (P1, P1q), (P1, P1q)),
-                                                      ("b", e, e, (S, Sq), (S, Sq)),
-                                                      ("g", z, e, (S, Sq), (P1, P1q)),
-                                                      ("delta", e, z, (P1, P1q), (S, Sq))):
-            X = sub(M, rows, cols)
-            est = norm_estimate(_to_float(X), Pf, Pt)
-            c = prove_norm_bound(X, Pfq, Ptq, est)
+    residues = []
+    for i, mo in enumerate(spec.modes):
+        args = (mo, design.N[i], design.M[i], design.L[i], design.K[i], n)
+        flt, ex = _blocks(*args, exact=False), _blocks(*args, exact=True)
+        # (key, index, P_from, P_to): F in P1, G from S to P1, H in S
+        for key, k, (Pf, Pfq), (Pt, Ptq) in (("a", 0, (P1, P1q), (P1, P1q)), ("g", 1, (S, Sq), (P1, P1q)),
+                                             ("b", 3, (S, Sq), (S, Sq))):
+            est = norm_estimate(flt[k], Pf, Pt)
+            c = prove_norm_bound(ex[k], Pfq, Ptq, est)
             if not math.isfinite(c):
-                return fail(f"block norm {key} (estimate {est:.6g}) not proved")
+                return fail(f"block norm {key} of mode {i + 1} (estimate {est:.6g}) not proved")
             worst[key] = max(worst[key], c)
+        residues.append((flt[2], ex[2]))
+        worst["delta"] = max(worst["delta"], _loose_norm(ex[2], p1_min, Sq))
     rate = _rho_upper(worst["a"], worst["b"], worst["g"], worst["delta"])
+    if rate > max(worst["a"], worst["b"]) + 1e-7 * (1 - max(worst["a"], worst["b"])):  # it costs: prove it
+        loose, worst["delta"] = worst["delta"], 0.0
+        for i, (_, Dq) in enumerate(residues):
+            est = norm_estimate(_to_float(Dq), P1, S)  # a rounding residue: estimate it from its exact value
+            c = prove_norm_bound(Dq, P1q, Sq, est)
+            if not math.isfinite(c):
+                return fail(f"block norm delta of mode {i + 1} (estimate {est:.6g}) not proved")
+            worst["delta"] = max(worst["delta"], c)
+        worst["delta"] = min(worst["delta"], loose)
+        rate = _rho_upper(worst["a"], worst["b"], worst["g"], worst["delta"])
     ok = rate <= 1.0 - RATE_MARGIN
     reason = "" if ok else (f"proven block rate {rate:.7f} is not below 1 - {RATE_MARGIN:g} (feedback "
                             f"{worst['a']:.6f}, observer {worst['b']:.6f}, coupling {worst['g']:.3g}, "

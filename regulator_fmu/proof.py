@@ -14,8 +14,8 @@ second method on small matrices; on the order-124 loop of n = 60 it takes
 about 17 s per matrix against about 0.1 s for the verified Cholesky
 (``benchmarks/bench_proof.py``).
 
-The rate ``rho`` is a dyadic rational, rounded upwards from the float
-estimate, so the proven statement is exactly
+The rate ``rho`` is a double (so a dyadic rational) just above the float
+estimate, and the proven statement is exactly
 ``A_i^T P A_i < rho^2 P`` (common) or ``A_i^T P_j A_i < rho^2 P_i``
 (switched, all ``i, j``) for the doubles given.
 """
@@ -31,7 +31,8 @@ from scipy.linalg import eigh
 from plant_fmu.errors import SolverError
 
 __all__ = ["ProofResult", "exact", "is_positive_definite_exact", "prove_common", "prove_switched",
-           "prove_norm_bound", "norm_estimate", "dyadic_up", "METHOD", "EXACT_LDL_MAX_ORDER"]
+           "prove_norm_bound", "norm_estimate", "dyadic_up", "lambda_min_lower", "frobenius_squared", "METHOD",
+           "EXACT_LDL_MAX_ORDER"]
 
 METHOD = "verified Cholesky with exact residual (python-flint)"
 #: matrices up to this order are also proved by an exact LDL^T over the rationals
@@ -119,8 +120,23 @@ def _pd_ldl(Q):
     return all(U[i, i] > 0 for i in range(n))
 
 
-def _pd_cholesky(Q, Qf=None):
-    """Verified Cholesky: ``Q - cI = R^T R + E`` exactly with ``||E||_F < c``."""
+def lambda_min_lower(Q):
+    """A proven lower bound of ``λ_min(Q)`` (float, rounded down), or ``0.0`` when none is proved."""
+    got = _pd_cholesky(Q, margin=True)
+    return got if got else 0.0
+
+
+def frobenius_squared(Q):
+    """``||Q||_F^2`` exactly (a Fraction)."""
+    Z, den = Q.numer_denom()
+    return Fraction(sum(int(z) ** 2 for z in Z.entries()), int(den) ** 2)
+
+
+def _pd_cholesky(Q, Qf=None, margin=False):
+    """Verified Cholesky: ``Q - cI = R^T R + E`` exactly with ``||E||_F < c``.
+
+    Returns a bool, or with ``margin`` the proven ``λ_min(Q) >= c - ||E||_F`` (rounded down; 0.0 if none).
+    """
     flint = _flint()
     n = Q.nrows()
     Qf = _to_float(Q) if Qf is None else Qf
@@ -132,13 +148,13 @@ def _pd_cholesky(Q, Qf=None):
     except np.linalg.LinAlgError:
         return False
     if not lam > 0:
-        return False
+        return 0.0 if margin else False
     # c: a power of two near lambda_min / 2, so c I is exact and Q - cI keeps half the margin
     c = 2.0 ** math.floor(math.log2(lam / 2))
     try:
         R = np.linalg.cholesky(Qf - c * np.eye(n)).T
     except np.linalg.LinAlgError:
-        return False
+        return 0.0 if margin else False
     Rq = exact(R)
     E = Q - Rq.transpose() * Rq
     cq = flint.fmpq(*c.as_integer_ratio())
@@ -148,7 +164,13 @@ def _pd_cholesky(Q, Qf=None):
     sumsq = sum(int(z) ** 2 for z in Z.entries())
     num, dd = c.as_integer_ratio()
     # ||E||_F^2 = sumsq / den^2 < c^2 = num^2 / dd^2
-    return sumsq * dd * dd < num * num * int(den) ** 2
+    ok = sumsq * dd * dd < num * num * int(den) ** 2
+    if not margin:
+        return ok
+    if not ok:
+        return 0.0
+    e_up = math.nextafter(math.sqrt(float(Fraction(sumsq, int(den) ** 2))), math.inf) * (1 + 1e-15)
+    return max(0.0, math.nextafter(c - e_up, 0.0) * (1 - 1e-15))
 
 
 def is_positive_definite_exact(Q, method="auto"):
@@ -206,7 +228,8 @@ def _ladder(estimate, ceiling):
         return []
     out = []
     for f in (1e-9, 1e-6, 1e-3, 0.1, 0.5):
-        r = dyadic_up(estimate * (1 + f) + 1e-12)
+        # every double is a dyadic rational: the rate tried is exactly this float
+        r = math.nextafter(estimate * (1 + f), math.inf) if estimate > 0 else 2.0 ** -1000
         if ceiling is not None:
             r = min(r, ceiling)
         if not out or r > out[-1]:

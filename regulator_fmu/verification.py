@@ -282,7 +282,7 @@ def _verify(spec, design, search, options, progress):
     unstable = low.bound >= 1
     progress("structured certificate")
     cert, reasons = None, []  # cert: (kind, source, mats, proof-like, condition)
-    block = structured_certificate(spec, design, exact_loops)
+    block = structured_certificate(spec, design)
     if block is not None and block.ok and not unstable:
         cert = (BLOCK, "structured", block.blocks, block, block.condition)
     elif block is not None and not block.ok:

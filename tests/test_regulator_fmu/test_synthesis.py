@@ -5,8 +5,8 @@ import warnings
 import numpy as np
 import pytest
 
-from helpers.systems import (different_steady_states, fewer_inputs_than_outputs, random_solvable_spec,
-                      undetectable_exosystem, unstabilizable_plant)
+from helpers.systems import (_plain_spec, different_steady_states, fewer_inputs_than_outputs,
+                             random_solvable_spec, undetectable_exosystem, unstabilizable_plant)
 from cosim import simulate_closed_loop
 from plant_fmu import DesignError, NotSolvableError, SpecError
 from regulator_fmu import (DecayRateWarning, LMIOptions, SynthesisOptions, design_from_dict, load_design, synthesize,
@@ -141,3 +141,31 @@ def test_design_must_fit_spec(example_spec, example_design):
     wrong_ts = dataclasses.replace(example_design, sampling_time=0.2)
     with pytest.raises(DesignError, match="sampling time"):
         verify(example_spec, wrong_ts)
+
+
+def test_rate_lines_say_requested_used_certified(example_spec):
+    from regulator_fmu import check_solvability
+
+    with pytest.warns(DecayRateWarning):
+        report = check_solvability(example_spec, LMIOptions(alpha=0.9), LMIOptions(alpha=0.2))
+    line = report.condition("detectability").detail
+    # one statement per rate, in one order: requested, used, certified (and why the used one differs)
+    assert line.startswith("requested 0.2, used ") and line.count("requested") == 1
+    used = float(line.split("used ")[1].split(",")[0])
+    certified = float(line.split("certified ")[1].split(" ")[0])
+    assert 0.2 < certified <= used + 1e-4 and "not reachable" in line
+    assert report.condition("stabilizability").detail.startswith("requested 0.9, used 0.9000, certified 0.9")
+
+
+def test_no_common_lyapunov_function_is_named_as_the_cause():
+    # each mode stable (so stabilizable and detectable on its own), but no common quadratic Lyapunov function
+    SW = [[[0.959, -1.2], [0.196, -0.267]], [[-0.213, -0.101], [-0.949, -0.109]]]
+    modes = [{"A": A, "B": [[0.0], [0.0]], "C": [[0.0, 0.0]], "Ag": [[0.5]], "Eg": [[0.0]], "D": [[0.0], [0.0]]}
+             for A in SW]
+    spec = _plain_spec(modes)
+    with pytest.raises(NotSolvableError) as info:
+        synthesize(spec)
+    for key, word in (("stabilizability", "stabilizable"), ("detectability", "detectable")):
+        detail = info.value.report.condition(key).detail
+        assert f"every mode is {word} on its own" in detail and "common quadratic Lyapunov function" in detail
+        assert "does not reveal" not in detail
