@@ -80,8 +80,13 @@ def search_words(As, depth=None, max_seconds=None, keep=8):
     D = balancing(As)
     Ab = [np.asarray(A, dtype=float) / D[:, None] * D[None, :] for A in As]
     d = Ab[0].shape[0]
+    with np.errstate(over="ignore", invalid="ignore"):  # overflowing products score 0 below
+        return _fkm_search(Ab, N, d, depth, requested, budget, keep)
+
+
+def _fkm_search(Ab, N, d, depth, requested, budget, keep):
     t0 = time.perf_counter()
-    heap = []  # (score, word): the keep best
+    heap = []  # (rounded score, -length, negated word, score): the keep best
     done = 0
     stopped = False
     for k in range(1, depth + 1):
