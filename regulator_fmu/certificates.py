@@ -1,8 +1,9 @@
-"""Independent numpy checks of quadratic-stability certificates, and the tolerance policy.
+"""Float screen of quadratic-stability certificates, and the tolerance policy.
 
-Nothing here calls a solver: a candidate Lyapunov matrix ``P`` (common) or
-family ``P_1, ..., P_N`` (switched) is accepted only when its eigenvalues say
-so.  The same policy (:func:`check_certificate`,
+Nothing here calls a solver, and nothing here certifies: a candidate
+Lyapunov matrix ``P`` (common) or family ``P_1, ..., P_N`` (switched) is
+screened by its eigenvalues, and what passes is then *proved* in exact or
+verified arithmetic (:mod:`regulator_fmu.proof`); "certified" means that proof passed.  The same policy (:func:`check_certificate`,
 :func:`check_switched_certificate`) decides in synthesis and in
 verification, so synthesis never calls certified what verification rejects:
 
@@ -29,6 +30,8 @@ COND_MAX = 1e10
 def is_positive_definite(P, rtol=1e-10):
     """True when the symmetric part of ``P`` has all eigenvalues above ``rtol * ||P||``."""
     P = 0.5 * (P + P.T)
+    if not np.all(np.isfinite(P)):
+        return False
     w = np.linalg.eigvalsh(P)
     return bool(w.size == 0 or w[0] > rtol * max(abs(w[-1]), 1e-300))
 
@@ -37,7 +40,10 @@ def _rate_pair(P_from, P_to, A):
     """``sqrt(lambda_max(A^T P_to A, P_from))``: the contraction of ``x^T P x`` along ``A``."""
     Q = A.T @ P_to @ A
     Q = 0.5 * (Q + Q.T)
-    lam = eigh(Q, P_from, eigvals_only=True)
+    try:
+        lam = eigh(Q, P_from, eigvals_only=True)
+    except (np.linalg.LinAlgError, ValueError):  # P_from numerically singular: nothing is certified
+        return float("inf")
     return float(np.sqrt(max(lam[-1], 0.0)))
 
 
@@ -111,6 +117,8 @@ def _condition(Ps):
     """Largest condition number of the symmetric parts of ``Ps`` (``inf`` if one is not positive definite)."""
     worst = 1.0
     for P in Ps:
+        if not np.all(np.isfinite(P)):
+            return float("inf")
         w = np.linalg.eigvalsh(0.5 * (P + P.T))
         if w.size == 0:
             continue

@@ -238,32 +238,38 @@ def structured_certificate(spec, design):
     for name, Pq in (("P_feedback", P1q), ("S_observer", Sq)):
         if not is_positive_definite_exact(Pq):
             return fail(f"the design's {name} is not proved positive definite")
-    p1_min = lambda_min_lower(P1q)
+    p1_min, s_min = lambda_min_lower(P1q), lambda_min_lower(Sq)
     worst = {"a": 0.0, "b": 0.0, "g": 0.0, "delta": 0.0}
-    residues = []
+    couplings = []
     for i, mo in enumerate(spec.modes):
         args = (mo, design.N[i], design.M[i], design.L[i], design.K[i], n)
         flt, ex = _blocks(*args, exact=False), _blocks(*args, exact=True)
-        # (key, index, P_from, P_to): F in P1, G from S to P1, H in S
-        for key, k, (Pf, Pfq), (Pt, Ptq) in (("a", 0, (P1, P1q), (P1, P1q)), ("g", 1, (S, Sq), (P1, P1q)),
-                                             ("b", 3, (S, Sq), (S, Sq))):
-            est = norm_estimate(flt[k], Pf, Pt)
-            c = prove_norm_bound(ex[k], Pfq, Ptq, est)
+        # the diagonal blocks: F in the P1 norm, H in the S norm, each proved tightly
+        for key, k, (Pf, Pfq) in (("a", 0, (P1, P1q)), ("b", 3, (S, Sq))):
+            est = norm_estimate(flt[k], Pf, Pf)
+            c = prove_norm_bound(ex[k], Pfq, Pfq, est)
             if not math.isfinite(c):
                 return fail(f"block norm {key} of mode {i + 1} (estimate {est:.6g}) not proved")
             worst[key] = max(worst[key], c)
-        residues.append((flt[2], ex[2]))
+        couplings.append((flt[1], ex[1], ex[2]))
+        # the coupling and the rounding residue enter only through g * delta: cheap bounds first
+        worst["g"] = max(worst["g"], _loose_norm(ex[1], s_min, P1q))
         worst["delta"] = max(worst["delta"], _loose_norm(ex[2], p1_min, Sq))
     rate = _rho_upper(worst["a"], worst["b"], worst["g"], worst["delta"])
-    if rate > max(worst["a"], worst["b"]) + 1e-7 * (1 - max(worst["a"], worst["b"])):  # it costs: prove it
-        loose, worst["delta"] = worst["delta"], 0.0
-        for i, (_, Dq) in enumerate(residues):
-            est = norm_estimate(_to_float(Dq), P1, S)  # a rounding residue: estimate it from its exact value
-            c = prove_norm_bound(Dq, P1q, Sq, est)
-            if not math.isfinite(c):
-                return fail(f"block norm delta of mode {i + 1} (estimate {est:.6g}) not proved")
-            worst["delta"] = max(worst["delta"], c)
-        worst["delta"] = min(worst["delta"], loose)
+    top = max(worst["a"], worst["b"])
+    if rate > top + 1e-5 * (1 - top):  # the cheap bounds cost more than 1e-5 of the margin: prove them tightly
+        loose = (worst["g"], worst["delta"])
+        worst["g"] = worst["delta"] = 0.0
+        for i, (Gf, Gq, Dq) in enumerate(couplings):
+            # (key, float block, exact block, P_from, P_to); the residue is estimated from its exact value
+            for key, Xf, Xq, (Pf, Pfq), (Pt, Ptq) in (("g", Gf, Gq, (S, Sq), (P1, P1q)),
+                                                      ("delta", _to_float(Dq), Dq, (P1, P1q), (S, Sq))):
+                est = norm_estimate(Xf, Pf, Pt)
+                c = prove_norm_bound(Xq, Pfq, Ptq, est)
+                if not math.isfinite(c):
+                    return fail(f"block norm {key} of mode {i + 1} (estimate {est:.6g}) not proved")
+                worst[key] = max(worst[key], c)
+        worst["g"], worst["delta"] = min(worst["g"], loose[0]), min(worst["delta"], loose[1])
         rate = _rho_upper(worst["a"], worst["b"], worst["g"], worst["delta"])
     ok = rate <= 1.0 - RATE_MARGIN
     reason = "" if ok else (f"proven block rate {rate:.7f} is not below 1 - {RATE_MARGIN:g} (feedback "

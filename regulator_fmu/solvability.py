@@ -290,8 +290,11 @@ def check_solvability(spec, feedback_options=None, observer_options=None, intern
     if internal not in ("auto", True, False):
         raise SpecError(f"internal must be 'auto', True or False; got {internal!r}")
     with blas_threads():
-        return _check_solvability(spec, feedback_options, observer_options, internal,
-                                  progress if isinstance(progress, Progress) else Progress(progress))
+        try:
+            return _check_solvability(spec, feedback_options, observer_options, internal,
+                                      progress if isinstance(progress, Progress) else Progress(progress))
+        except (np.linalg.LinAlgError, ArithmeticError) as exc:
+            raise SolverError(f"the solvability check failed numerically: {exc}") from None
 
 
 def _not_computed(key, title, why):

@@ -194,3 +194,11 @@ def test_progress_callback_and_no_printing(example_spec, capsys):
     assert times == sorted(times) and all(t >= 0 for t in times)
     out = capsys.readouterr()
     assert out.out == "" and out.err == ""
+
+
+def test_singular_certificate_is_refused_not_a_crash():
+    from regulator_fmu.certificates import _rate_pair, check_certificate
+
+    assert _rate_pair(np.diag([1.0, 0.0]), np.eye(2), np.eye(2)) == float("inf")  # eigh's Cholesky fails
+    chk = check_certificate(np.array([[1.0, np.nan], [np.nan, 1.0]]), [np.eye(2)])
+    assert not chk.ok and "not positive definite" in chk.reason
