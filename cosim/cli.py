@@ -93,7 +93,7 @@ def cmd_synthesize(args, out):
     with TerminalProgress() as progress:
         design = synthesize(spec, opts, report=report, progress=progress)
     design.save(output, overwrite=args.force)
-    print(f"loop certified by the structured common Lyapunov certificate, rate "
+    print(f"loop certified by the block-triangular proof (exact arithmetic), rate "
           f"{design.certificates['rate_loop']:.6f}", file=out)
     print(f"design written to {output} (regulator order {design.nr})", file=out)
     return EXIT_OK

@@ -99,10 +99,10 @@ def _fib(k):
     return a
 
 
-@pytest.mark.parametrize("k", [15, 17, 19])
+@pytest.mark.parametrize("k", [15, 17, 19, 20])
 def test_lower_bound_never_above_the_truth_in_dense_ill_conditioned_coordinates(k):
     # dyadic matrices (10 fractional bits) and a dense unimodular T = [[F(k+1), F(k)], [F(k), F(k-1)]]:
-    # cond(T) = 1.9e6, 1.3e7, 8.8e7 and T^-1 A T is exact in double precision, so the JSR is that of (A1, A2)
+    # cond(T) = 1.9e6, 1.3e7, 8.8e7, 2.3e8; T^-1 A T is exact in double precision, so the JSR is that of (A1, A2)
     A1 = np.round(0.97 * _rot(0.4) * 1024) / 1024
     A2 = np.round(np.array([[0.9, 0.3], [-0.2, 0.8]]) * 1024) / 1024
     T = np.array([[_fib(k + 1), _fib(k)], [_fib(k), _fib(k - 1)]], dtype=float)
