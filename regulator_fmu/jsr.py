@@ -40,7 +40,7 @@ JSR_SEARCH_SECONDS = 1.0
 #: longest word the default search examines
 MAX_DEPTH = 40
 #: budget for re-evaluating words after the first in interval arithmetic
-RIGOROUS_SECONDS = 0.5
+RIGOROUS_SECONDS = 0.25
 
 
 def validate_depth(depth):

@@ -61,13 +61,19 @@ def test_search_enumerates_exactly_the_lyndon_words():
     assert got == expected
 
 
-def test_default_depth_follows_the_time_budget():
+def test_default_depth_follows_the_time_budget(monkeypatch):
+    import regulator_fmu.jsr as jsr
+
     rng = np.random.default_rng(1)
-    for N in (3, 4, 5):
-        As = [rng.standard_normal((2, 2)) for _ in range(N)]
-        low = jsr_lower(As)
-        # the old fixed rule gave 7, 6, 5: the budget goes at least as far on small matrices
-        assert low.depth >= {3: 7, 4: 6, 5: 5}[N] and low.depth_requested is None and low.complete
+    As = [rng.standard_normal((2, 2)) for _ in range(5)]
+    # a generous budget: the depth is the cap, beyond the old fixed depth for 5 modes (5), and complete
+    monkeypatch.setattr(jsr, "JSR_SEARCH_SECONDS", 600.0)
+    monkeypatch.setattr(jsr, "MAX_DEPTH", 7)
+    low = jsr_lower(As)
+    assert low.depth == 7 and low.depth_requested is None and low.complete
+    # no budget: only what was examined before the first check of the clock
+    monkeypatch.setattr(jsr, "JSR_SEARCH_SECONDS", 0.0)
+    assert jsr_lower(As).depth <= 1
 
 
 def test_stable_loop_in_exactly_similar_coordinates_is_not_called_unstable():
