@@ -13,7 +13,9 @@ from regulator_fmu import (DecayRateWarning, Design, SynthesisOptions, check_sol
                            find_switched_lyapunov, jsr_lower_bound, sdp, synthesize, verify)
 from regulator_fmu.certificates import (COND_MAX, RATE_MARGIN, check_certificate, check_switched_certificate,
                                         switched_lyapunov_rate)
-from regulator_fmu.verification import _balance, _is_lyndon, closed_loop_matrices
+from regulator_fmu.closed_loop import closed_loop_matrices
+from regulator_fmu.jsr import _is_lyndon
+from regulator_fmu.numerics import balancing as _balance
 
 # a pair stable under arbitrary switching with no common quadratic Lyapunov function
 # (found by search; Clarabel confirms the common LMI infeasible even at rate 1 below)
@@ -153,12 +155,19 @@ def test_bad_depth_is_refused(example_spec, example_design, depth):
 
 
 def test_jsr_search_is_time_bounded(example_spec, example_design):
-    # a clock that ticks once a reading: two modes give 2 + 4 + ... + 64 = 126 words up to length 6, and the
-    # budget of 200.5 ticks runs out inside length 7 (no wall clock involved)
+    # a clock that ticks once a reading (no wall clock involved): first count the readings of complete searches
+    # of each length, then a budget of 200.5 ticks must stop inside the first length that needs more
     As = [c[0] for c in closed_loop_matrices(example_spec, example_design)]
-    assert jsr_lower_bound(As, depth=40, max_seconds=200.5, clock=itertools.count().__next__)[2] == 6
-    v = verify(example_spec, example_design, depth=40, max_seconds=0.0)  # stops after the first word
-    assert not v.jsr_complete and v.depth_requested == 40 and 0 <= v.depth < 40
+    readings = []
+    for k in range(1, 12):
+        ticks = itertools.count()
+        jsr_lower_bound(As, depth=k, max_seconds=1e9, clock=ticks.__next__)
+        readings.append(next(ticks) - 1)  # the one before the search starts does not count
+    expected = max(k for k, n in enumerate(readings, 1) if n <= 200)
+    assert 1 < expected < 11
+    assert jsr_lower_bound(As, depth=40, max_seconds=200.5, clock=itertools.count().__next__)[2] == expected
+    v = verify(example_spec, example_design, depth=40, max_seconds=0.2)
+    assert not v.jsr_complete and v.depth_requested == 40 and 1 <= v.depth < 40
     assert "time budget ran out" in v.text() and v.certified  # the certificate does not need the JSR search
 
 
@@ -198,3 +207,11 @@ def test_progress_callback_and_no_printing(example_spec, capsys):
     assert times == sorted(times) and all(t >= 0 for t in times)
     out = capsys.readouterr()
     assert out.out == "" and out.err == ""
+
+
+def test_singular_certificate_is_refused_not_a_crash():
+    from regulator_fmu.certificates import _rate_pair, check_certificate
+
+    assert _rate_pair(np.diag([1.0, 0.0]), np.eye(2), np.eye(2)) == float("inf")  # eigh's Cholesky fails
+    chk = check_certificate(np.array([[1.0, np.nan], [np.nan, 1.0]]), [np.eye(2)])
+    assert not chk.ok and "not positive definite" in chk.reason
