@@ -16,7 +16,10 @@ The public API is re-exported here by name, loaded on first use (so that
 
 import importlib
 
-_EXPORTS = {"simulate_closed_loop": "reference.loop", "Results": "results", "read_csv": "results"}
+_EXPORTS = {"simulate_closed_loop": "reference.loop", "Results": "results", "read_csv": "results",
+            # the errors the run layer raises, from the one error tree in the base layer
+            **{name: "plant_fmu.errors" for name in ("SwregError", "FMUError", "SimulationError", "OutputError",
+                                                      "ConfigError", "ParameterTypeError")}}
 
 __all__ = list(_EXPORTS)
 
@@ -24,7 +27,9 @@ __all__ = list(_EXPORTS)
 def __getattr__(name):
     if name not in _EXPORTS:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    module = _EXPORTS[name]
+    value = getattr(importlib.import_module(module if module.startswith("plant_fmu.") else f"{__name__}.{module}"),
+                    name)
     globals()[name] = value
     return value
 

@@ -5,20 +5,22 @@ Errors are one line on stderr and a non-zero exit code, never a traceback
 start-up; each command imports what it needs (only ``synthesize``,
 ``verify`` and ``reproduce`` import cvxpy), so ``swreg --help`` is quick and a
 Ctrl-C from the moment the command line runs ends with ``swreg: interrupted``
-(exit 130).
+(exit 130); SIGTERM is handled the same way (``swreg: terminated``, exit 143):
+outputs are removed half-built, staging folders too.
 """
 
 import argparse
 import json
 import sys
 import threading
-import time
 import warnings
 from pathlib import Path
 
+from cosim.progress import TerminalProgress
+
 __all__ = ["TerminalProgress", "main", "parse_sigma_text"]
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
 _SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
 
 
@@ -118,6 +120,9 @@ def _load_verify_inputs(paths):
 def cmd_verify(args, out):
     from regulator_fmu.verification import verify
 
+    from plant_fmu.validate import positive_number
+
+    positive_number(args.jsr_seconds, "--jsr-seconds", unit="seconds")
     spec, design = _load_verify_inputs(args.files)
     with TerminalProgress() as progress:
         result = verify(spec, design, depth=args.depth, max_seconds=args.jsr_seconds, force=args.force_size,
@@ -127,25 +132,6 @@ def cmd_verify(args, out):
     else:
         print(result.text(), file=out)
     return EXIT_OK if result.certified else EXIT_FAIL
-
-
-def _simulate_libcosim(args, sigma):
-    import tempfile
-
-    from fmpy import read_model_description
-
-    from plant_fmu.models.switching import build_switching_fmu
-
-    from cosim.interop.libcosim import run_fmus_libcosim
-    from plant_fmu.fmi.interface import groups_of
-
-    md = read_model_description(str(args.plant))
-    groups = groups_of(v.name for v in md.modelVariables)
-    p, m = len(groups.get("e", [])), len(groups.get("u", []))
-    ts = float(md.defaultExperiment.stepSize)
-    with tempfile.TemporaryDirectory() as tmp:
-        sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
-        return run_fmus_libcosim(args.plant, args.regulator, sw, len(sigma), ts, p, m, args.x0, args.xg0, args.xr0)
 
 
 def _add_backend_option(p):
@@ -161,13 +147,9 @@ def _add_fmi_version_option(p):
                         "only); the master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows")
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    pass
-
-
 def _command(sub, name, help, examples):
     return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
-                          epilog="examples:\n" + "\n".join(f"  {e}" for e in examples), formatter_class=_Formatter)
+                          epilog="examples:\n" + "\n".join(f"  {e}" for e in examples), formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 # --- swreg campaign (issue 9): parser block and command, kept together -------------------------------------------
@@ -226,32 +208,25 @@ def cmd_campaign(args, out):
 # --- end of swreg campaign ------------------------------------------------------------------------------------------
 
 
-def build_parser():
-    parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
-                                     "synthesis, verification, FMU export and co-simulation.",
-                                     epilog="examples:\n  swreg reproduce -o swreg-out\n"
-                                            "  swreg synthesize my_system.json -o design.json\n"
-                                            "  swreg simulate out/plant.fmu out/regulator.fmu -o results.csv\n"
-                                            "Set SWREG_DEBUG=1 to see a traceback on errors.",
-                                     formatter_class=_Formatter)
-    parser.add_argument("--version", action=_VersionAction, help="print swreg's version and exit")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = _command(sub, "synthesize", "check solvability and synthesize a regulator",
-                 ["swreg synthesize -o design.json              # the built-in example",
-                  "swreg synthesize my_system.json -o design.json --alpha-feedback 0.8",
-                  "swreg synthesize my_system.json -o design.json --force   # replace design.json"])
+def _spec_argument(p):
     p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
+
+
+def _force_size_option(p):
+    p.add_argument("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
+
+
+def _synthesize_arguments(p):
+    _spec_argument(p)
     p.add_argument("-o", "--out", dest="output", default="design.json", metavar="DESIGN.json",
                    help="design file to write (default design.json)")
     p.add_argument("--force", action="store_true", help="overwrite an existing design file")
-    p.add_argument("--force-size", action="store_true",
-                   help="solve LMIs even when they look too large for the free memory")
+    _force_size_option(p)
     _add_synthesis_options(p)
-    p.set_defaults(func=cmd_synthesize)
 
-    p = _command(sub, "verify", "verify a regulator design against a spec",
-                 ["swreg verify design.json", "swreg verify my_system.json design.json --json"])
+
+def _verify_arguments(p):
     p.add_argument("files", nargs="+", metavar="[SPEC] DESIGN",
                    help="optional spec file, then the design file (spec default: the one inside the design, "
                         "else the built-in example)")
@@ -260,16 +235,11 @@ def build_parser():
                    help="longest product length for the JSR lower bound (a positive integer)")
     p.add_argument("--jsr-seconds", type=float, default=30.0, metavar="S",
                    help="time budget of the JSR lower-bound search (default 30; the output says how far it got)")
-    p.add_argument("--force-size", action="store_true",
-                   help="solve LMIs even when they look too large for the free memory")
-    p.set_defaults(func=cmd_verify)
+    _force_size_option(p)
 
-    p = _command(sub, "reproduce", "the paper's experiment end to end on the built-in example (or a spec)",
-                 ["swreg reproduce -o swreg-out",
-                  "swreg reproduce my_system.json -o out --sigma 1x50,2x50",
-                  "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/",
-                  "swreg reproduce -o out3 --fmi-version 3   # FMI 3.0 FMUs, co-simulated in Event Mode"])
-    p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
+
+def _reproduce_arguments(p):
+    _spec_argument(p)
     p.add_argument("-o", "--out", default="swreg-out", metavar="DIR", help="output folder (default swreg-out)")
     p.add_argument("--force", action="store_true", help="replace swreg's files in an existing output folder")
     _add_state_options(p, regulator=True)
@@ -277,11 +247,9 @@ def build_parser():
     _add_synthesis_options(p)
     _add_backend_option(p)
     _add_fmi_version_option(p)
-    p.set_defaults(func=cmd_reproduce)
 
-    p = _command(sub, "export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
-                 ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
-                  "swreg export design.json -o fmus --spec my_system.json --force"])
+
+def _export_arguments(p):
     p.add_argument("design", help="design JSON file")
     p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
                                                 "built-in example)")
@@ -291,12 +259,9 @@ def build_parser():
     _add_sigma_options(p, "the spec's experiment, else the built-in example's")
     _add_backend_option(p)
     _add_fmi_version_option(p)
-    p.set_defaults(func=cmd_export)
 
-    p = _command(sub, "simulate", "co-simulate a plant FMU and a regulator FMU",
-                 ["swreg simulate fmus/plant.fmu fmus/regulator.fmu -o results.csv --plot error.png",
-                  "swreg simulate plant.fmu regulator.fmu --sigma schedule:0=1,50=2 --samples 100",
-                  "swreg simulate plant.fmu regulator.fmu --engine libcosim"])
+
+def _simulate_arguments(p):
     p.add_argument("plant", help="plant FMU")
     p.add_argument("regulator", help="regulator FMU")
     p.add_argument("-o", "--out", dest="output", default=None, metavar="CSV",
@@ -312,10 +277,27 @@ def build_parser():
                         "conforming order of libcosim (a feedthrough arrives one sample late)")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p, "the table of switching.fmu beside the plant FMU, as the export wrote it")
-    p.set_defaults(func=cmd_simulate)
-    p = _command(sub, "doctor", "print the environment a non-Python FMI host needs for swreg's FMUs",
-                 ["swreg doctor", "eval \"$(swreg doctor)\"   # then start the FMI host from this shell"])
-    p.set_defaults(func=cmd_doctor)
+
+
+def _no_arguments(p):
+    pass
+
+
+def build_parser():
+    """The ``swreg`` parser, built from :data:`COMMANDS` (and the campaign's own block)."""
+    parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
+                                     "synthesis, verification, FMU export and co-simulation.",
+                                     epilog="examples:\n  swreg reproduce -o swreg-out\n"
+                                            "  swreg synthesize my_system.json -o design.json\n"
+                                            "  swreg simulate out/plant.fmu out/regulator.fmu -o results.csv\n"
+                                            "Set SWREG_DEBUG=1 to see a traceback on errors.",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action=_VersionAction, help="print swreg's version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, help, examples, arguments, command in COMMANDS:
+        p = _command(sub, name, help, examples)
+        arguments(p)
+        p.set_defaults(func=command)
     _add_campaign_parser(sub)
     return parser
 
@@ -370,81 +352,15 @@ def _sigma_option(args, n_modes=None):
     return parse(args.sigma, args.samples, n_modes)
 
 
-class TerminalProgress:
-    """Draws ``swreg: <phase> (12.3 s)`` on a terminal for long runs; the ``progress`` callback of reproduce.
-
-    Nothing is drawn unless ``stream`` is a terminal, nor before ``delay``
-    seconds have passed since the start; while drawing, a background thread
-    refreshes the elapsed time every ``interval`` seconds.  The line is
-    cleared at the end.
-
-    Parameters
-    ----------
-    stream : file, optional
-        Where to draw (``sys.stderr``).
-    delay, interval : float
-        Seconds before the first line, and between refreshes.
-    clock : callable
-        Returns seconds (``time.monotonic``); replaceable for tests.
-    """
-
-    def __init__(self, stream=None, delay=2.0, interval=0.5, clock=time.monotonic):
-        self.stream = sys.stderr if stream is None else stream
-        self.delay, self.interval, self.clock = delay, interval, clock
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.start = clock()
-        self.phase = "starting"
-        self.drawn = False
-        self._stop = threading.Event()
-        self._thread = None
-        self._lock = threading.Lock()
-
-    def __call__(self, phase, elapsed=None):
-        self.phase = phase
-        self.draw()
-
-    def draw(self):
-        """Redraw the line (only on a terminal, after ``delay``)."""
-        if not self.enabled:
-            return
-        elapsed = self.clock() - self.start
-        if elapsed < self.delay:
-            return
-        with self._lock:
-            self.stream.write(f"\r\x1b[Kswreg: {self.phase} ({elapsed:.1f} s)")
-            self.stream.flush()
-            self.drawn = True
-
-    def _run(self):
-        while not self._stop.wait(self.interval):
-            self.draw()
-
-    def __enter__(self):
-        if self.enabled:
-            self._thread = threading.Thread(target=self._run, name="swreg-progress", daemon=True)
-            self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-        if self.drawn:
-            with self._lock:
-                self.stream.write("\r\x1b[K")
-                self.stream.flush()
-        return False
-
-
 def cmd_reproduce(args, out):
-    from cosim.workflows import reproduce
+    from cosim.workflows import FMUOptions, reproduce
 
     spec = load_spec(args.spec)
     sigma = _sigma_option(args, spec.n_modes)
     with TerminalProgress() as progress:
         result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
-                           xr0=args.xr0, sigma=sigma, force=args.force, progress=progress, backend=args.backend,
-                           fmi_version=args.fmi_version)
+                           xr0=args.xr0, sigma=sigma, overwrite=args.force, progress=progress,
+                           fmu=FMUOptions(backend=args.backend, fmi_version=args.fmi_version))
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -506,17 +422,20 @@ def cmd_simulate(args, out):
     from plant_fmu.files import check_targets, staged
     from plant_fmu.signals import check_samples, result_bytes
 
-    targets = [(args.output, None)] if args.output else []
-    targets += [(args.plot, ".png")] if args.plot else []
+    targets = [(args.output, None)] if args.output is not None else []
+    targets += [(args.plot, ".png")] if args.plot is not None else []
     check_targets(targets, args.force)  # every output is checked before the co-simulation
+    from plant_fmu.inputs import check_input
+
     for path in (args.plant, args.regulator):
-        if not Path(path).is_file():
-            raise _swreg_error(f"FMU file {path} does not exist")
+        check_input(path, "FMU file")
     sigma = _simulation_sigma(args, out)
     p, m = _interface_counts(args.plant)
     check_samples(len(sigma), result_bytes(1, max(p, 1), max(m, 1)), what="the results")
     if args.engine == "libcosim":
-        results = _simulate_libcosim(args, sigma.tolist())
+        from cosim.workflows import simulate_libcosim
+
+        results = simulate_libcosim(args.plant, args.regulator, sigma.tolist(), args.x0, args.xg0, args.xr0)
     else:
         from cosim.master import cosimulate
 
@@ -536,6 +455,34 @@ def cmd_simulate(args, out):
     return EXIT_OK
 
 
+# name, help, examples, arguments, command: the table the parser is built from (the campaign has its own block)
+COMMANDS = (
+    ("synthesize", "check solvability and synthesize a regulator",
+     ["swreg synthesize -o design.json              # the built-in example",
+      "swreg synthesize my_system.json -o design.json --alpha-feedback 0.8",
+      "swreg synthesize my_system.json -o design.json --force   # replace design.json"],
+     _synthesize_arguments, cmd_synthesize),
+    ("verify", "verify a regulator design against a spec",
+     ["swreg verify design.json", "swreg verify my_system.json design.json --json"], _verify_arguments, cmd_verify),
+    ("reproduce", "the paper's experiment end to end on the built-in example (or a spec)",
+     ["swreg reproduce -o swreg-out",
+      "swreg reproduce my_system.json -o out --sigma 1x50,2x50",
+      "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/",
+      "swreg reproduce -o out3 --fmi-version 3   # FMI 3.0 FMUs, co-simulated in Event Mode"],
+     _reproduce_arguments, cmd_reproduce),
+    ("export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
+     ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
+      "swreg export design.json -o fmus --spec my_system.json --force"], _export_arguments, cmd_export),
+    ("simulate", "co-simulate a plant FMU and a regulator FMU",
+     ["swreg simulate fmus/plant.fmu fmus/regulator.fmu -o results.csv --plot error.png",
+      "swreg simulate plant.fmu regulator.fmu --sigma schedule:0=1,50=2 --samples 100",
+      "swreg simulate plant.fmu regulator.fmu --engine libcosim"], _simulate_arguments, cmd_simulate),
+    ("doctor", "print the environment a non-Python FMI host needs for swreg's FMUs",
+     ["swreg doctor", "eval \"$(swreg doctor)\"   # then start the FMI host from this shell"], _no_arguments,
+     cmd_doctor),
+)
+
+
 def _print_warnings(caught):
     """Print swreg's own warnings (one line each) on stderr."""
     for w in caught:
@@ -550,10 +497,14 @@ class _Interrupt:
     as the interruption it is."""
 
     count = 0
+    terminated = False
 
     @classmethod
     def handler(cls, signum, frame):
+        import signal
+
         cls.count += 1
+        cls.terminated = cls.terminated or signum == signal.SIGTERM
         raise KeyboardInterrupt
 
 
@@ -561,19 +512,26 @@ def main(argv=None, out=None):
     """Run the command line; returns the exit code."""
     import signal
 
-    previous = None
-    if threading.current_thread() is threading.main_thread() and \
-            signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        previous = signal.signal(signal.SIGINT, _Interrupt.handler)
-    _Interrupt.count = 0
+    from plant_fmu.files import force_hint
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _Interrupt.handler)
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:  # SIGTERM cleans up like Ctrl-C
+            previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _Interrupt.handler)
+    _Interrupt.count, _Interrupt.terminated = 0, False
+    hint = force_hint()
+    force_hint("--force")  # refusals name the command line's option
     try:
         return _main(argv, out)
     except KeyboardInterrupt:
-        print("swreg: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print("swreg: terminated" if _Interrupt.terminated else "swreg: interrupted", file=sys.stderr)
+        return EXIT_TERMINATED if _Interrupt.terminated else EXIT_INTERRUPTED
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        force_hint(hint)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _main(argv, out):

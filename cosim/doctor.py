@@ -58,20 +58,23 @@ def host_environment():
 
 
 def _compiler_line():
+    """The line about the default backend's compiler, and the problem (``None`` when it can build)."""
     from plant_fmu.errors import FMUError
     from plant_fmu.fmi.native import find_compiler
 
     try:
-        return f"# native backend (default): C compiler {' '.join(find_compiler())}"
+        return f"# native backend (default): C compiler {' '.join(find_compiler())}", None
     except FMUError as exc:
-        return f"# native backend (default): {exc}"
+        return f"# native backend (default): {exc}", f"the default backend cannot build FMUs: {exc}"
 
 
 def doctor_report():
-    """Text for ``swreg doctor``: the compiler for native FMUs, the lines to set for pythonfmu FMUs, any problem."""
+    """Text for ``swreg doctor``, and whether all is well (false too when the default backend cannot build)."""
     env, problems = host_environment()
+    compiler, problem = _compiler_line()
+    problems += [problem] if problem else []
     lines = [f"# Python {sys.version.split()[0]} at {sys.executable}",
-             _compiler_line(),
+             compiler,
              "# Native FMUs need nothing from the host: no environment variables, no Python.",
              "# For pythonfmu FMUs (--backend pythonfmu) only: set these in the environment that starts a",
              "# non-Python FMI host (C program, Modelica tool) before it loads the FMUs:"]

@@ -1,20 +1,21 @@
 """The paper's experiment end to end: synthesize, export, co-simulate, compare, plot."""
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from plant_fmu import __version__
-from plant_fmu.errors import OutputError, SwregError
+from plant_fmu.errors import SwregError
 from plant_fmu.fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, check_backend, check_fmi_version
-from plant_fmu.files import atomic_write, check_targets, staged
+from plant_fmu.files import OutputFolder, atomic_write, check_out_dir
 from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
 
-__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "export_fmus", "reproduce"]
+from cosim.progress import phase_reporter
+
+__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "FMUOptions", "export_fmus", "reproduce", "simulate_libcosim"]
 
 OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
                 "summary.json")
@@ -22,6 +23,15 @@ EXPORT_FILES = ("plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp")
 #: the phases :func:`reproduce` reports to a ``progress`` callback, in order
 PHASES = ("checking solvability", "synthesizing", "verifying", "simulating in numpy", "building FMUs",
           "co-simulating", "writing results", "done")
+
+
+@dataclass(frozen=True)
+class FMUOptions:
+    """How :func:`reproduce` builds its FMUs: ``backend`` (``"native"`` or ``"pythonfmu"``) and ``fmi_version``
+    (2 or 3); see :func:`export_fmus`."""
+
+    backend: str = DEFAULT_BACKEND
+    fmi_version: int = DEFAULT_FMI_VERSION
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,17 +86,6 @@ class ExperimentResult:
         return "\n".join(lines)
 
 
-def _prepare_out_dir(out_dir, force):
-    out_dir = Path(out_dir)
-    if out_dir.exists():
-        if not out_dir.is_dir():
-            raise OutputError(f"{out_dir} exists and is not a folder")
-        if any(out_dir.iterdir()) and not force:
-            raise OutputError(f"output folder {out_dir} exists and is not empty; not overwriting it "
-                             "(use --force to replace swreg's files in it)")
-    return out_dir
-
-
 def _experiment_sigma(spec, sigma, fallback_to_example):
     """``sigma`` in any accepted form, checked against the spec's modes; else the spec's (or the example's)."""
     if sigma is not None:
@@ -122,48 +121,43 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
     at run time) or ``"pythonfmu"``; ``fmi_version`` is 2 (default) or 3 (FMI
     3.0 Co-Simulation with Event Mode, native backend only).  Everything
     is checked first (design against spec, σ against the modes, initial
-    states, the four targets: existing ones are refused unless ``overwrite``);
-    the files are built in a staging folder and moved into place only when all
-    four are built, so a failure leaves nothing behind.  Returns a dict
-    name -> path.
+    states, the output folder: a non-empty one is refused unless
+    ``overwrite``, and then only the four files are replaced).  The folder is
+    claimed for this run (a second run on it fails at once), the files are
+    built in a staging folder and swapped in only when all four are built
+    (:class:`plant_fmu.files.OutputFolder`), so a failure leaves nothing
+    behind.  Returns a dict name -> path.
     """
+    fmi_version = _check_backend_tools(backend, fmi_version)
+    check_out_dir(out_dir, overwrite, EXPORT_FILES, empty=False)
+    design.check_against(spec)
+    sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
+    x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
+    with OutputFolder(out_dir, EXPORT_FILES, overwrite, empty=False) as folder:
+        _build_fmus(design, spec, folder, (x0, xg0, xr0), sigma, FMUOptions(backend, fmi_version))
+    return {name: folder.path / name for name in EXPORT_FILES}
+
+
+def _build_fmus(design, spec, folder, state, sigma, fmu):
+    """Build the four files of :data:`EXPORT_FILES` at ``folder[name]`` (everything checked already)."""
     from plant_fmu.models.plant import build_plant_fmu
     from plant_fmu.models.switching import build_switching_fmu
     from regulator_fmu.models.regulator import build_regulator_fmu
 
     from cosim.interop.ssp import write_ssp
 
-    fmi_version = _check_backend_tools(backend, fmi_version)
-    out_dir = Path(out_dir)
-    design.check_against(spec)
-    sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
-    x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
-    stop = len(sigma) * spec.sampling_time
-    targets = {name: out_dir / name for name in EXPORT_FILES}
-    with staged(targets.values(), force=overwrite) as stage:
-        tmp = {name: stage[path] for name, path in targets.items()}
-        versions = {"backend": backend, "fmi_version": fmi_version}
-        build_plant_fmu(spec, tmp["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, **versions)
-        build_regulator_fmu(design, tmp["regulator.fmu"], xr0=xr0, stop_time=stop, **versions)
-        build_switching_fmu(sigma.tolist(), spec.sampling_time, tmp["switching.fmu"], spec.n_modes, **versions)
-        write_ssp(tmp["system.ssp"], tmp["plant.fmu"], tmp["regulator.fmu"], tmp["switching.fmu"], x0, xg0, xr0,
-                  stop, spec.sampling_time)
-    return dict(targets)
-
-
-def _reporter(progress):
-    """A function ``report(phase)`` that calls ``progress(phase, elapsed_seconds)`` when it is callable."""
-    start = time.monotonic()
-
-    def report(phase):
-        if callable(progress):
-            progress(phase, time.monotonic() - start)
-
-    return report
+    x0, xg0, xr0 = state
+    stop = spec.stop_time(len(sigma))
+    versions = {"backend": fmu.backend, "fmi_version": fmu.fmi_version}
+    build_plant_fmu(spec, folder["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, **versions)
+    build_regulator_fmu(design, folder["regulator.fmu"], xr0=xr0, stop_time=stop, **versions)
+    build_switching_fmu(sigma.tolist(), spec.sampling_time, folder["switching.fmu"], spec.n_modes, **versions)
+    write_ssp(folder["system.ssp"], folder["plant.fmu"], folder["regulator.fmu"], folder["switching.fmu"], x0, xg0,
+              xr0, stop, spec.sampling_time)
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
-              force=False, progress=True, backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
+              overwrite=False, progress=True, fmu=None):
     """Run the paper's experiment end to end.
 
     Synthesize a regulator for ``spec`` (the built-in example by default),
@@ -175,8 +169,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     Parameters
     ----------
     out_dir : path
-        Output folder; an existing non-empty folder is refused unless ``force``
-        (then only swreg's own files in it are replaced).
+        Output folder; an existing non-empty folder is refused unless
+        ``overwrite`` (then only swreg's own files in it are replaced).
     spec : SwitchingSystem, optional
     options : SynthesisOptions, optional
     x0, xg0, xr0 : array_like, optional
@@ -184,16 +178,16 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     sigma : sequence of int, dict or str, optional
         Switching signal in any form :func:`plant_fmu.signals.as_sigma`
         accepts (the spec's experiment by default).
-    force : bool
+    overwrite : bool
         Replace swreg's files in a non-empty ``out_dir``.
     progress : bool or callable
         ``True``: the co-simulation's own progress bar on a terminal for long
         runs; ``False``: nothing; a callable: called as ``progress(phase,
         elapsed_seconds)`` at the start of each phase of :data:`PHASES`.
-    backend : {"native", "pythonfmu"}
-        How the FMUs are built (see :func:`plant_fmu.fmi.export_fmu`).
-    fmi_version : {2, 3}
-        FMI 2.0 (default) or FMI 3.0 FMUs; FMI 3.0 FMUs are co-simulated in
+    fmu : FMUOptions, optional
+        How the FMUs are built: ``backend`` ``"native"`` (default) or
+        ``"pythonfmu"`` (see :func:`plant_fmu.fmi.export_fmu`), and
+        ``fmi_version`` 2 (default) or 3; FMI 3.0 FMUs are co-simulated in
         Event Mode, a calling sequence the standard allows.
 
     Returns
@@ -216,14 +210,15 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     from cosim.reference.loop import simulate_closed_loop
     from cosim.plots import plot_error
 
-    report_phase = _reporter(progress)
-    fmi_version = _check_backend_tools(backend, fmi_version)  # before any synthesis: the export would fail after it
+    report_phase = phase_reporter(progress)
+    fmu = FMUOptions() if fmu is None else fmu
+    fmi_version = _check_backend_tools(fmu.backend, fmu.fmi_version)  # before any synthesis: the export would fail
+    fmu = FMUOptions(fmu.backend, fmi_version)
     spec = default_spec() if spec is None else spec
     options = SynthesisOptions() if options is None else options
-    out_dir = _prepare_out_dir(out_dir, force)
-    targets = {name: out_dir / name for name in OUTPUT_FILES}
-    check_targets(targets.values(), force, create_parents=True)
+    out_dir = check_out_dir(out_dir, overwrite, OUTPUT_FILES)
     sigma = _experiment_sigma(spec, sigma, fallback_to_example=False)
+    spec.stop_time(len(sigma))
     check_samples(len(sigma), result_bytes(1, spec.p, spec.m, copies=4), what="the results")
     spec.initial_state(x0, xg0)  # plant and exosystem states are checked before the synthesis
     report_phase("checking solvability")
@@ -236,13 +231,11 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     report_phase("simulating in numpy")
     reference = simulate_closed_loop(spec, design, sigma, x0, xg0, xr0)
 
-    # everything is built in a staging folder, then moved into place: a failure leaves nothing half-written
-    with staged(targets.values(), force=force) as stage:
-        tmp = {name: stage[path] for name, path in targets.items()}
+    # everything is built in a staging folder, then swapped in: a failure leaves nothing half-written
+    with OutputFolder(out_dir, OUTPUT_FILES, overwrite) as tmp:
         design.save(tmp["design.json"])
         report_phase("building FMUs")
-        export_fmus(design, spec, tmp["plant.fmu"].parent, x0, xg0, xr0, sigma=sigma, backend=backend,
-                    fmi_version=fmi_version)
+        _build_fmus(design, spec, tmp, (x0, xg0, xr0), sigma, fmu)
         report_phase("co-simulating")
         results = cosimulate(tmp["plant.fmu"], tmp["regulator.fmu"], sigma,
                              progress=bool(progress) and not callable(progress))
@@ -253,8 +246,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         summary = {
             "swreg_version": __version__,
             "spec": spec.name,
-            "fmu_backend": backend,
-            "fmi_version": f"{fmi_version}.0",
+            "fmu_backend": fmu.backend,
+            "fmi_version": f"{fmu.fmi_version}.0",
             "sampling_time_s": spec.sampling_time,
             "samples": len(results),
             "sigma": {"per_sample": [int(s) for s in sigma]},
@@ -268,6 +261,26 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         }
         atomic_write(tmp["summary.json"], json.dumps(summary, indent=1))
     report_phase("done")
-    return ExperimentResult(out_dir=out_dir, files=dict(targets), report=report, verification=verification,
+    return ExperimentResult(out_dir=out_dir, files={name: out_dir / name for name in OUTPUT_FILES}, report=report, verification=verification,
                             results=results, reference=reference, deviation=deviation,
                             initial_state={"x0": x0, "xg0": xg0, "xr0": xr0})
+
+
+def simulate_libcosim(plant, regulator, sigma, x0=None, xg0=None, xr0=None):
+    """Co-simulate ``plant`` and ``regulator`` with OSP libcosim under ``sigma`` (a list of modes); a Results."""
+    import tempfile
+
+    from fmpy import read_model_description
+
+    from plant_fmu.fmi.interface import groups_of
+    from plant_fmu.models.switching import build_switching_fmu
+
+    from cosim.interop.libcosim import run_fmus_libcosim
+
+    md = read_model_description(str(plant))
+    groups = groups_of(v.name for v in md.modelVariables)
+    p, m = len(groups.get("e", [])), len(groups.get("u", []))
+    ts = float(md.defaultExperiment.stepSize)
+    with tempfile.TemporaryDirectory() as tmp:
+        sw = build_switching_fmu(sigma, ts, Path(tmp) / "switching.fmu")
+        return run_fmus_libcosim(plant, regulator, sw, len(sigma), ts, p, m, x0, xg0, xr0)

@@ -20,7 +20,8 @@ import importlib
 __version__ = "0.2.0"
 
 _ERRORS = ("SwregError", "SpecError", "SpecTypeError", "DesignError", "NotSolvableError", "SolverError",
-           "LMISizeError", "FMUError", "SimulationError", "OutputError")
+           "LMISizeError", "FMUError", "SimulationError", "OutputError", "ConfigError",
+           "ParameterTypeError")
 _EXPORTS = {
     **{name: "errors" for name in _ERRORS},
     **{name: "spec" for name in ("Experiment", "Mode", "SwitchingSystem", "default_spec", "load_spec",

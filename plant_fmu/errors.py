@@ -19,6 +19,8 @@ __all__ = [
     "FMUError",
     "SimulationError",
     "OutputError",
+    "ConfigError",
+    "ParameterTypeError",
     "debug_enabled",
 ]
 
@@ -73,6 +75,14 @@ class SimulationError(SwregError, ValueError):
 
 class OutputError(SwregError, ValueError):
     """An output file or folder cannot be written (exists already, folder missing or read-only, ...)."""
+
+
+class ConfigError(SwregError, ValueError):
+    """An option or an environment variable (``SWREG_BLAS_THREADS``, ...) has a value swreg cannot use."""
+
+
+class ParameterTypeError(SwregError, TypeError):
+    """A function of swreg's API was given an argument of the wrong type (the message names the parameter)."""
 
 
 def debug_enabled():

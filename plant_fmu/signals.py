@@ -31,6 +31,7 @@ __all__ = [
     "check_samples",
     "check_sigma_modes",
     "fmu_mode_count",
+    "memory_limits",
     "parse_sigma_text",
     "result_bytes",
     "schedule_to_sigma",
@@ -47,8 +48,15 @@ def _is_int(v):
     return isinstance(v, (numbers.Integral, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def available_memory():
-    """Bytes of memory available to a new allocation (``MemAvailable``), or ``None`` when unknown."""
+def _read_int(path):
+    try:
+        text = Path(path).read_text().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None
+
+
+def _free_ram():
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
@@ -60,6 +68,69 @@ def available_memory():
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (AttributeError, OSError, ValueError):
         return None
+
+
+def _address_space_left():
+    """``RLIMIT_AS`` (``ulimit -v``) minus this process's address space (``VmSize``), or ``None``."""
+    try:
+        import resource
+
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (ImportError, OSError, ValueError):
+        return None
+    if limit == resource.RLIM_INFINITY or limit < 0:
+        return None
+    used = 0
+    try:
+        with open("/proc/self/status") as fh:
+            used = next((int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:")), 0)
+    except (OSError, ValueError, IndexError):
+        pass
+    return max(limit - used, 0)
+
+
+def _cgroup_left(proc_cgroup="/proc/self/cgroup", root="/sys/fs/cgroup"):
+    """The tightest cgroup memory limit minus its usage (cgroup v2 ``memory.max``, v1 ``memory.limit_in_bytes``)."""
+    try:
+        lines = Path(proc_cgroup).read_text().splitlines()
+    except OSError:
+        return None
+    best = None
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        v2 = parts[0] == "0" and parts[1] == ""
+        if not v2 and "memory" not in parts[1].split(","):
+            continue
+        base = Path(root) if v2 else Path(root) / "memory"
+        files = ("memory.max", "memory.current") if v2 else ("memory.limit_in_bytes", "memory.usage_in_bytes")
+        rel = Path(parts[2].lstrip("/"))
+        for folder in {base / rel, *(base / parent for parent in rel.parents)}:  # the group, its ancestors, the root
+            limit, usage = _read_int(folder / files[0]), _read_int(folder / files[1])
+            if limit is not None and limit < 1 << 60:  # "max" or the v1 "no limit" value: none
+                left = max(limit - (usage or 0), 0)
+                best = left if best is None else min(best, left)
+    return best
+
+
+def memory_limits():
+    """The bytes a new allocation may take under each limit that applies: a dict, tightest first.
+
+    Keys: ``"free memory"`` (``MemAvailable``), ``"ulimit -v"`` (``RLIMIT_AS``
+    minus the address space in use) and ``"cgroup limit"`` (cgroup v2
+    ``memory.max`` or v1 ``memory.limit_in_bytes``, minus the usage), each
+    present only when known.
+    """
+    found = {"free memory": _free_ram(), "ulimit -v": _address_space_left(), "cgroup limit": _cgroup_left()}
+    return dict(sorted(((k, v) for k, v in found.items() if v is not None), key=lambda kv: kv[1]))
+
+
+def available_memory():
+    """Bytes a new allocation may take: the tightest of free memory, ``ulimit -v`` and the cgroup limit
+    (:func:`memory_limits`), or ``None`` when none is known."""
+    limits = memory_limits()
+    return next(iter(limits.values()), None)
 
 
 def result_bytes(samples, p, m, copies=3):

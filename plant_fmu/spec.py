@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .validate import as_matrix, as_vector
+from .validate import as_matrix, as_vector, check_fields, positive_int, positive_number
 from .errors import SpecError, SpecTypeError
 from .signals import as_sigma, schedule_to_sigma
 
@@ -46,15 +46,6 @@ _TOP_FIELDS = {"name", "description", "conventions", "sampling_time_s", "modes",
 _MODE_FIELDS = {"A", "B", "C", "Ag", "Eg", "D"}
 _EXPERIMENT_FIELDS = {"samples", "time_span_s", "sigma", "initial_state"}
 _INITIAL_FIELDS = {"note", "x0", "xg0", "xr0"}
-
-
-def _unknown(found, allowed, where):
-    extra = sorted(set(found) - allowed)
-    if extra:
-        raise SpecError(
-            f"unknown field{'s' if len(extra) > 1 else ''} {', '.join(map(repr, extra))} in {where}; "
-            f"allowed: {', '.join(sorted(allowed))}"
-        )
 
 
 def _require_mapping(value, where):
@@ -130,12 +121,6 @@ class Experiment:
 
 def _is_int(v):
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _positive_int(v, what):
-    if not _is_int(v) or v < 1:
-        raise SpecError(f"{what} must be a positive integer; got {v!r}")
-    return int(v)
 
 
 def parse_sigma(value, n_modes=None, samples=None):
@@ -216,6 +201,14 @@ class SwitchingSystem:
         if not _is_int(i) or not 1 <= i <= self.n_modes:
             raise SpecError(f"mode {i!r} does not exist; modes are 1..{self.n_modes}")
         return self.modes[i - 1]
+
+    def stop_time(self, samples):
+        """``samples * sampling_time`` in seconds; :class:`SpecError` when it is beyond a float (``1e307 s``)."""
+        stop = int(samples) * self.sampling_time
+        if not np.isfinite(stop):
+            raise SpecError(f"{samples} samples of sampling_time_s {self.sampling_time:g} last longer than a "
+                            "float can hold; use a sampling time in seconds")
+        return stop
 
     def extended(self):
         """Lists ``(A_e, B_e, E_e)`` over the modes (see :meth:`Mode.extended`)."""
@@ -300,7 +293,7 @@ def _same_as_first(name, arr, i, ref):
 def _parse_mode(key, d, i, ref=None):
     """Parse mode ``i``; ``ref`` (mode 1) fixes the sizes, so each matrix is blamed for its own size."""
     _require_mapping(d, f"mode {key}")
-    _unknown(d, _MODE_FIELDS, f"mode {key}")
+    check_fields(d, _MODE_FIELDS, f"mode {key}")
     missing = [k for k in ("A", "B", "C", "Ag", "Eg") if k not in d]
     if missing:
         raise SpecError(f"mode {key} is missing matrix {', '.join(missing)}")
@@ -335,10 +328,10 @@ def _check_consistent(modes):
 
 def _parse_experiment(d, n_modes):
     _require_mapping(d, "experiment")
-    _unknown(d, _EXPERIMENT_FIELDS, "experiment")
+    check_fields(d, _EXPERIMENT_FIELDS, "experiment")
     samples = d.get("samples")
     if samples is not None:
-        samples = _positive_int(samples, "experiment.samples")
+        samples = positive_int(samples, "experiment.samples")
     sigma, rule = None, ""
     if "sigma" in d:
         if isinstance(d["sigma"], str):
@@ -354,9 +347,12 @@ def _parse_experiment(d, n_modes):
         if (not isinstance(span, (list, tuple)) or len(span) != 2
                 or not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in span)):
             raise SpecError(f"experiment.time_span_s must be [t0, t_end] in seconds; got {span!r}")
+        try:
+            span = (float(span[0]), float(span[1]))
+        except OverflowError:
+            span = (np.inf, np.inf)
         if not (np.isfinite(span[0]) and np.isfinite(span[1]) and span[1] > span[0]):
-            raise SpecError(f"experiment.time_span_s must have t_end > t0, both finite; got {span!r}")
-        span = (float(span[0]), float(span[1]))
+            raise SpecError(f"experiment.time_span_s must have t_end > t0, both finite; got {d['time_span_s']!r}")
     init = d.get("initial_state")
     x0 = xg0 = xr0 = None
     note = ""
@@ -364,7 +360,7 @@ def _parse_experiment(d, n_modes):
         note = init
     elif init is not None:
         _require_mapping(init, "experiment.initial_state")
-        _unknown(init, _INITIAL_FIELDS, "experiment.initial_state")
+        check_fields(init, _INITIAL_FIELDS, "experiment.initial_state")
         note = str(init.get("note", ""))
         x0 = as_vector(init["x0"], "x0") if "x0" in init else None
         xg0 = as_vector(init["xg0"], "xg0") if "xg0" in init else None
@@ -388,12 +384,10 @@ def spec_from_dict(d, *, source="spec"):
         With a message naming the field, matrix, mode and dimension at fault.
     """
     _require_mapping(d, source)
-    _unknown(d, _TOP_FIELDS, source)
+    check_fields(d, _TOP_FIELDS, source)
     if "sampling_time_s" not in d:
         raise SpecError(f"{source} is missing 'sampling_time_s' (the sampling time in seconds)")
-    ts = d["sampling_time_s"]
-    if isinstance(ts, bool) or not isinstance(ts, numbers.Real) or not np.isfinite(ts) or ts <= 0:
-        raise SpecError(f"sampling_time_s must be a positive finite number of seconds; got {ts!r}")
+    ts = positive_number(d["sampling_time_s"], "sampling_time_s", unit="seconds")
     if "modes" not in d:
         raise SpecError(f"{source} is missing 'modes'")
     modes_d = _require_mapping(d["modes"], "modes")
@@ -410,6 +404,8 @@ def spec_from_dict(d, *, source="spec"):
     if d.get("experiment") is not None:
         experiment = _parse_experiment(d["experiment"], len(modes))
         n, ng = modes[0].A.shape[0], modes[0].Ag.shape[0]
+        if experiment.sigma is not None:
+            SwitchingSystem(modes=modes, sampling_time=ts).stop_time(experiment.samples)
         for name, val, size in (("x0", experiment.x0, n), ("xg0", experiment.xg0, ng)):
             if val is not None and val.shape[0] != size:
                 raise SpecError(f"vector {name} has {val.shape[0]} entries; expected {size}")
@@ -426,7 +422,7 @@ def spec_from_dict(d, *, source="spec"):
             raise SpecTypeError(f"{field_name} must be a string; got {type(val).__name__}")
     return SwitchingSystem(
         modes=modes,
-        sampling_time=float(ts),
+        sampling_time=ts,
         name=name,
         description=description,
         experiment=experiment,
@@ -445,14 +441,10 @@ def load_spec(path=None):
     """
     if path is None:
         return default_spec()
+    from .inputs import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise SpecError(f"spec file {path} does not exist")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"spec file {path} is not valid JSON: {exc}") from None
-    return spec_from_dict(d, source=f"spec file {path.name}")
+    return spec_from_dict(read_json(path, "spec file", SpecError), source=f"spec file {path.name}")
 
 
 def default_spec():

@@ -1,15 +1,62 @@
-"""The one shape-checking helper every module uses.
+"""The checks of input values every module uses: matrices, vectors, fields, positive numbers.
 
-Messages follow one pattern, e.g. ``matrix B of mode 2 has 5 rows; expected 6``.
+Messages follow one pattern, e.g. ``matrix B of mode 2 has 5 rows; expected 6``,
+``unknown field 'X' in mode 1; allowed: A, B, ...``, ``sampling_time_s must be a
+positive finite number of seconds; got -1``.
 """
 
 import numbers
 
 import numpy as np
 
-from .errors import SpecError, SpecTypeError
+from .errors import ParameterTypeError, SpecError, SpecTypeError
 
-__all__ = ["as_matrix", "as_vector", "where_text"]
+__all__ = ["as_matrix", "as_vector", "check_fields", "expect_type", "positive_int", "positive_number", "where_text"]
+
+
+def expect_type(value, types, name, takes, optional=False):
+    """Raise :class:`ParameterTypeError` unless ``value`` is an instance of ``types`` (or ``None`` if ``optional``).
+
+    ``name`` is the parameter, ``takes`` what it takes (``"a SwitchingSystem (load_spec(path) reads a file)"``).
+    """
+    if (value is None and optional) or isinstance(value, types):
+        return value
+    raise ParameterTypeError(f"{name} must be {takes}; got {type(value).__name__} {value!r:.60}")
+
+
+def check_fields(found, allowed, where, error=SpecError):
+    """Raise ``error`` naming every key of ``found`` that is not in ``allowed`` (``where``: the object's name)."""
+    extra = sorted(set(found) - set(allowed))
+    if extra:
+        raise error(f"unknown field{'s' if len(extra) > 1 else ''} {', '.join(map(repr, extra))} in {where}; "
+                    f"allowed: {', '.join(sorted(allowed))}")
+
+
+def positive_number(value, what, error=SpecError, unit="", allow_zero=False):
+    """``value`` as a float, or ``error`` unless it is a finite number > 0 (``>= 0`` with ``allow_zero``).
+
+    Booleans, strings, NaN, infinities and numbers too large for a float are refused; ``unit`` ends the
+    message (``"seconds"``).
+    """
+    kind = "non-negative" if allow_zero else "positive"
+    text = f"{what} must be a {kind} finite number" + (f" of {unit}" if unit else "")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Real, np.number)):
+        raise error(f"{text}; got {value!r}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise error(f"{text}; got a number too large for a float") from None
+    if not np.isfinite(number) or number < 0 or (number == 0 and not allow_zero):
+        raise error(f"{text}; got {value!r}")
+    return number
+
+
+def positive_int(value, what, error=SpecError, allow_zero=False):
+    """``value`` as an int, or ``error`` unless it is an integer > 0 (``>= 0`` with ``allow_zero``)."""
+    ok = isinstance(value, (numbers.Integral, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not ok or value < (0 if allow_zero else 1):
+        raise error(f"{what} must be a {'non-negative' if allow_zero else 'positive'} integer; got {value!r}")
+    return int(value)
 
 
 def where_text(name, mode=None, kind="matrix"):
@@ -65,6 +112,15 @@ def _check_entries(value, where, matrix):
         raise SpecTypeError(f"{where} has a non-number entry {_position(index, matrix)}: {_describe(entry)}")
 
 
+def _float_array(value, where, error):
+    try:
+        return np.array(value, dtype=float)
+    except OverflowError:
+        raise error(f"{where} has an entry too large for a float (beyond 1.8e308)") from None
+    except (TypeError, ValueError) as exc:
+        raise SpecTypeError(f"{where} must contain only numbers ({exc})") from None
+
+
 def as_matrix(value, name, *, mode=None, rows=None, cols=None, error=SpecError):
     """Convert ``value`` to a finite 2-D float array and check its shape.
 
@@ -103,10 +159,7 @@ def as_matrix(value, name, *, mode=None, rows=None, cols=None, error=SpecError):
         if len(lengths) > 1:
             raise error(f"{where} has rows of different lengths {sorted(lengths)}")
     _check_entries(value, where, matrix=True)
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise SpecTypeError(f"{where} must contain only numbers ({exc})") from None
+    arr = _float_array(value, where, error)
     if arr.ndim == 1 and arr.size == 0:
         arr = arr.reshape(0, 0 if cols is None else cols)
     if arr.ndim != 2:
@@ -133,10 +186,7 @@ def as_vector(value, name, *, size=None, error=SpecError):
     if isinstance(value, numbers.Number):
         value = [value]
     _check_entries(value, where, matrix=False)
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise SpecTypeError(f"{where} must contain only numbers ({exc})") from None
+    arr = _float_array(value, where, error)
     if arr.ndim != 1:
         raise error(f"{where} must be 1-dimensional; got {arr.ndim} dimension(s)")
     if size is not None and arr.shape[0] != size:

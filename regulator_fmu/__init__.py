@@ -42,6 +42,8 @@ _EXPORTS = {
     "NotSolvableError": "plant_fmu.errors",
     "SolverError": "plant_fmu.errors",
     "LMISizeError": "plant_fmu.errors",
+    "ConfigError": "plant_fmu.errors",
+    "ParameterTypeError": "plant_fmu.errors",
     "regulator_model": "models.regulator",
 }
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.validate import as_matrix
+from plant_fmu.validate import as_matrix, as_vector, check_fields, positive_number
 from plant_fmu.errors import DesignError, SpecError, SpecTypeError
 from plant_fmu.spec import spec_from_dict
 
@@ -28,6 +28,8 @@ FORMAT = "swreg-design"
 FORMAT_VERSION = 1
 _TOP = {"format", "version", "sampling_time_s", "modes", "Pi", "certificates", "spec", "report", "notes"}
 _MODE = {"N", "M", "L", "K", "F_e", "G_e", "F_x", "Gamma"}
+#: the largest magnitude a design entry may have: beyond it products overflow and no loop can be checked
+MAX_ENTRY = 1e100
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,24 +150,50 @@ def _per_mode(modes_d, key, n_modes, rows, cols, required):
             if required:
                 raise DesignError(f"mode {i} of the design is missing matrix {key}")
             return None
-        out.append(as_matrix(d[key], key, mode=i, rows=rows, cols=cols, error=DesignError))
+        out.append(_bounded(as_matrix(d[key], key, mode=i, rows=rows, cols=cols, error=DesignError), key, i))
     return tuple(out)
+
+
+def _bounded(arr, name, mode=None):
+    """``arr``, or :class:`DesignError` when an entry exceeds :data:`MAX_ENTRY` in magnitude."""
+    big = np.argwhere(np.abs(arr) > MAX_ENTRY)
+    if big.size:
+        at = tuple(big[0])
+        where = f"matrix {name}" + (f" of mode {mode}" if mode is not None else "")
+        raise DesignError(f"{where} has the entry {arr[at]:.3g} at row {at[0] + 1}, column {at[1] + 1}: "
+                          f"beyond {MAX_ENTRY:.0e} no product of the loop can be computed")
+    return arr
+
+
+def _check_certificates(cert, source):
+    """``certificates``: an object of finite numbers and finite matrices (nested lists), or absent."""
+    if cert is None:
+        return None
+    if not isinstance(cert, dict):
+        raise DesignError(f"'certificates' in {source} must be a JSON object; got {type(cert).__name__}")
+    for key, value in cert.items():
+        name = f"{key} of the certificates"
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            _bounded(as_matrix(value, name, error=DesignError), name)
+        elif isinstance(value, (list, int, float)) and not isinstance(value, bool):
+            _bounded(as_vector(value, name, error=DesignError).reshape(1, -1), name)
+    return copy.deepcopy(cert)
 
 
 def design_from_dict(d, *, source="design"):
     """Build and validate a :class:`Design` from its JSON form."""
     if not isinstance(d, dict):
         raise DesignError(f"{source} must be a JSON object; got {type(d).__name__}")
-    extra = sorted(set(d) - _TOP)
-    if extra:
-        raise DesignError(f"unknown field(s) {', '.join(map(repr, extra))} in {source}; allowed: {', '.join(sorted(_TOP))}")
+    check_fields(d, _TOP, source, DesignError)
     if d.get("format", FORMAT) != FORMAT:
         raise DesignError(f"{source} has format {d.get('format')!r}; expected {FORMAT!r}")
+    if d.get("version", FORMAT_VERSION) != FORMAT_VERSION or isinstance(d.get("version"), bool):
+        raise DesignError(f"{source} has version {d.get('version')!r}; this swreg reads version {FORMAT_VERSION} "
+                          "design files")
     ts = d.get("sampling_time_s")
     if ts is None:
         raise DesignError(f"{source} is missing 'sampling_time_s'")
-    if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not np.isfinite(ts) or ts <= 0:
-        raise DesignError(f"sampling_time_s must be a positive finite number of seconds; got {ts!r}")
+    ts = positive_number(ts, "sampling_time_s", DesignError, unit="seconds")
     modes_d = d.get("modes")
     if not isinstance(modes_d, dict) or not modes_d:
         raise DesignError(f"{source} needs 'modes': an object keyed \"1\"..\"N\" with N, M, L, K per mode")
@@ -176,9 +204,7 @@ def design_from_dict(d, *, source="design"):
         md = modes_d[str(i)]
         if not isinstance(md, dict):
             raise DesignError(f"mode {i} of the design must be a JSON object")
-        extra = sorted(set(md) - _MODE)
-        if extra:
-            raise DesignError(f"unknown field(s) {', '.join(map(repr, extra))} in mode {i} of the design")
+        check_fields(md, _MODE, f"mode {i} of the design", DesignError)
     N1 = as_matrix(modes_d["1"].get("N"), "N", mode=1, error=DesignError) if "N" in modes_d["1"] else None
     if N1 is None:
         raise DesignError("mode 1 of the design is missing matrix N")
@@ -204,12 +230,13 @@ def design_from_dict(d, *, source="design"):
     G_e = _per_mode(modes_d, "G_e", n_modes, nr, p, False)
     F_x = _per_mode(modes_d, "F_x", n_modes, m, n, False)
     Gamma = _per_mode(modes_d, "Gamma", n_modes, m, ng, False)
-    Pi = as_matrix(d["Pi"], "Pi", rows=n, cols=ng, error=DesignError) if d.get("Pi") is not None else None
+    Pi = _bounded(as_matrix(d["Pi"], "Pi", rows=n, cols=ng, error=DesignError), "Pi") if d.get("Pi") is not None \
+        else None
     notes = d.get("notes", [])
     if not isinstance(notes, list) or not all(isinstance(x, str) for x in notes):
         raise DesignError("'notes' must be a list of strings")
     design = Design(N=N, M=M, L=L, K=K, sampling_time=float(ts), F_e=F_e, G_e=G_e, F_x=F_x, Gamma=Gamma, Pi=Pi,
-                    certificates=copy.deepcopy(d.get("certificates")), spec=spec,
+                    certificates=_check_certificates(d.get("certificates"), source), spec=spec,
                     report=copy.deepcopy(d.get("report")), notes=tuple(notes))
     if spec is not None:
         design.check_against(spec)
@@ -218,11 +245,7 @@ def design_from_dict(d, *, source="design"):
 
 def load_design(path):
     """Load a design file (see :func:`design_from_dict`)."""
+    from plant_fmu.inputs import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise DesignError(f"design file {path} does not exist")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DesignError(f"design file {path} is not valid JSON: {exc}") from None
-    return design_from_dict(d, source=f"design file {path.name}")
+    return design_from_dict(read_json(path, "design file", DesignError), source=f"design file {path.name}")

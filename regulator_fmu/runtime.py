@@ -7,6 +7,21 @@ from contextlib import contextmanager
 __all__ = ["blas_threads", "Progress"]
 
 
+def blas_thread_limit():
+    """``SWREG_BLAS_THREADS`` as an int (1 when unset); :class:`~plant_fmu.errors.ConfigError` unless it is an
+    integer >= 0."""
+    from plant_fmu.errors import ConfigError
+
+    want = os.environ.get("SWREG_BLAS_THREADS", "1").strip()
+    try:
+        limit = int(want)
+    except ValueError:
+        limit = -1
+    if limit < 0:
+        raise ConfigError(f"SWREG_BLAS_THREADS must be a number of threads (0 leaves BLAS alone); got {want!r}")
+    return limit
+
+
 @contextmanager
 def blas_threads():
     """Limit BLAS to one thread for the duration (``SWREG_BLAS_THREADS=N`` asks for N; ``0`` leaves BLAS alone).
@@ -15,11 +30,7 @@ def blas_threads():
     700 times slower than one; the matrices here are small enough that one
     thread is never much slower.
     """
-    want = os.environ.get("SWREG_BLAS_THREADS", "1").strip()
-    try:
-        limit = int(want)
-    except ValueError:
-        limit = 1
+    limit = blas_thread_limit()
     if limit <= 0:
         yield
         return

@@ -93,11 +93,19 @@ def memory_estimate(dims, cone_orders):
 
 
 def available_memory():
-    """Bytes of memory available to this process (:func:`plant_fmu.signals.available_memory`; 2**62 when unknown)."""
+    """Bytes of memory available to this process (:func:`plant_fmu.signals.available_memory`: the tightest of
+    free memory, ``ulimit -v`` and the cgroup limit; 2**62 when unknown)."""
     from plant_fmu.signals import available_memory as measured
 
     have = measured()
     return 1 << 62 if have is None else int(have)
+
+
+def _binding_limit():
+    """Which limit :func:`available_memory` is (``"free memory"``, ``"ulimit -v"``, ``"cgroup limit"``)."""
+    from plant_fmu.signals import memory_limits
+
+    return next(iter(memory_limits()), "memory")
 
 
 def _fmt_bytes(b):
@@ -108,15 +116,24 @@ def _fmt_bytes(b):
 
 
 def check_size(what, dims, cone_orders, force=False, fraction=0.8):
-    """Raise :class:`LMISizeError` when the LMI would need more than ``fraction`` of the free memory."""
+    """Raise :class:`LMISizeError` when the LMI would need more than ``fraction`` of the memory available.
+
+    The memory available is the tightest of free memory, ``ulimit -v`` and the
+    cgroup limit; the message names the LMI's sizes, the estimate and the limit.
+    """
     need = memory_estimate(dims, cone_orders)
     have = available_memory()
     if not force and need > fraction * have:
         nsym = sum(d * (d + 1) // 2 for d in dims)
+        orders = sorted(set(int(d) for d in dims))
+        variables = f"{len(dims)} matrix variable{'s' if len(dims) != 1 else ''} of order " + \
+            ", ".join(map(str, orders))
+        blocks = (f"{len(cone_orders)} blocks up to order {max(cone_orders)}" if cone_orders
+                  else "no constraint block")
         raise LMISizeError(
-            f"{what}: the LMI has {nsym} unknowns and {len(cone_orders)} blocks up to order "
-            f"{max(cone_orders, default=0)}; it needs about {_fmt_bytes(need)}, more than "
-            f"{fraction:.0%} of the {_fmt_bytes(have)} available (force=True / --force-size tries anyway)")
+            f"{what}: the LMI has {nsym} unknowns ({variables}) and {blocks}; it needs about {_fmt_bytes(need)} "
+            f"(its Schur complement is {nsym} x {nsym}), more than {fraction:.0%} of the {_fmt_bytes(have)} "
+            f"available ({_binding_limit()}; force=True / --force-size tries anyway)")
     return need
 
 

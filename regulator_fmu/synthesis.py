@@ -89,6 +89,12 @@ def synthesize(spec, options=None, report=None, progress=None):
     LMISizeError
         When an LMI would not fit in memory (``options.force`` overrides).
     """
+    from plant_fmu.spec import SwitchingSystem
+    from plant_fmu.validate import expect_type
+
+    expect_type(spec, SwitchingSystem, "spec", "a SwitchingSystem (load_spec(path) reads a spec file)")
+    expect_type(options, SynthesisOptions, "options", "a SynthesisOptions (e.g. SynthesisOptions(feedback_alpha=0.8))",
+                optional=True)
     options = SynthesisOptions() if options is None else options
     with blas_threads():
         return _synthesize(spec, options, report, Progress(progress))

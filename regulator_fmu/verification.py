@@ -456,6 +456,14 @@ def verify(spec, design, depth=None, use_lmi=True, switched=True, max_seconds=JS
     LMISizeError
         When a needed LMI would not fit in memory and ``force`` is false.
     """
+    from plant_fmu.spec import SwitchingSystem
+    from plant_fmu.validate import expect_type, positive_number
+
+    from .design import Design
+
+    expect_type(spec, SwitchingSystem, "spec", "a SwitchingSystem (load_spec(path) reads a spec file)")
+    expect_type(design, Design, "design", "a Design (load_design(path) reads a design file)")
+    positive_number(max_seconds, "max_seconds", unit="seconds")
     depth = _validate_depth(depth)
     design.check_against(spec)
     with blas_threads():

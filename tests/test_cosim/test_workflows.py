@@ -61,7 +61,7 @@ def test_reproduce_force_keeps_other_files(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "mine.txt").write_text("keep me")
-    res = reproduce(out, force=True, xg0=[2.0, 0.0, 1.0, 0.0], progress=False)
+    res = reproduce(out, overwrite=True, xg0=[2.0, 0.0, 1.0, 0.0], progress=False)
     assert (out / "mine.txt").read_text() == "keep me"
     assert res.deviation < 1e-12
     np.testing.assert_array_equal(res.results.r[0], [2.0, 1.0])  # the initial state given here was used

@@ -174,8 +174,9 @@ def test_no_lmi_when_cheap_conditions_fail(make, monkeypatch):
 
 def test_too_large_lmi_is_refused(example_spec, monkeypatch):
     monkeypatch.setattr(sdp, "available_memory", lambda: 10_000)
-    with pytest.raises(LMISizeError, match=r"internal dynamics: the LMI has 10 unknowns and 2 blocks up to order 3; "
-                       r"it needs about [\d.]+ [KMG]iB, more than 80% of the 9.8 KiB available"):
+    with pytest.raises(LMISizeError, match=r"internal dynamics: the LMI has 10 unknowns \(1 matrix variable of order "
+                       r"4\) and 2 blocks up to order 3; it needs about [\d.]+ [KMG]iB \(its Schur complement is "
+                       r"10 x 10\), more than 80% of the 9.8 KiB available"):
         synthesize(example_spec)
     design = synthesize(example_spec, SynthesisOptions(force=True))
     assert verify(example_spec, design).certified
