@@ -505,7 +505,12 @@ class _Interrupt:
 
         cls.count += 1
         cls.terminated = cls.terminated or signum == signal.SIGTERM
-        raise KeyboardInterrupt
+        raise _Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every clean-up runs.  A subclass: CPython marks a plain
+    KeyboardInterrupt seen by nested C-level code as unhandled and then exits by SIGINT (130)."""
 
 
 def main(argv=None, out=None):

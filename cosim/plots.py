@@ -16,6 +16,27 @@ def switching_instants(results):
     return [(float(results.time[k]), int(results.sigma[k])) for k in idx]
 
 
+def _label_rows(times, t0, t1, gap=0.075):
+    """Row (0, 1, 2, ...) of each switch label so that labels on one row are ``gap`` of the axis width apart."""
+    span = (t1 - t0) or 1.0
+    last, rows = [], []
+    for t in times:
+        x = (t - t0) / span
+        row = next((r for r, end in enumerate(last) if x - end >= gap), len(last))
+        if row == len(last):
+            last.append(x)
+        last[row] = x
+        rows.append(row)
+    return rows
+
+
+def _log_floor(e):
+    """The value exact zeros are drawn at on the log panel: a decade below the smallest non-zero |e|."""
+    mag = np.abs(e)
+    positive = mag[mag > 0]
+    return float(positive.min()) / 10 if positive.size else 1e-300
+
+
 def error_figure(results, title="Regulated error e = r - y"):
     """The figure of :func:`plot_error` (three axes: error, |error| on a log scale, σ(t)); close it after use."""
     import matplotlib
@@ -28,31 +49,38 @@ def error_figure(results, title="Regulated error e = r - y"):
                                        gridspec_kw={"height_ratios": [3, 2, 0.9]})
     try:
         switches = switching_instants(results)
+        floor = _log_floor(results.e)
         for j in range(results.e.shape[1]):
             ax.plot(results.time, results.e[:, j], marker=".", markersize=3, linewidth=1.2,
                     label=f"e[{j + 1}]", drawstyle="steps-post")
             mag = np.abs(results.e[:, j])
-            axl.semilogy(results.time, np.where(mag > 0, mag, np.nan), marker=".", markersize=3, linewidth=1.0,
+            axl.semilogy(results.time, np.maximum(mag, floor), marker=".", markersize=3, linewidth=1.0,
                          label=f"|e[{j + 1}]|", drawstyle="steps-post")
         if len(switches) <= MAX_MARKED_SWITCHES:
-            for axis in (ax, axl):
+            for axis in (ax, axl, axs):
                 for t, _ in switches:
                     axis.axvline(t, color="0.4", linestyle="--", linewidth=0.9)
         for axis in (ax, axl, axs):
             axis.grid(True, alpha=0.3)
+        rows = 0
         if len(switches) <= MAX_LABELLED_SWITCHES:
-            for t, mode in switches:
-                ax.annotate(f"σ → {mode}", xy=(t, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
-                            textcoords="offset points", fontsize=8, color="0.3")
+            # above the top axes (never over the curves or the legend), in rows where switches are close
+            label_rows = _label_rows([t for t, _ in switches], results.time[0], results.time[-1])
+            for (t, mode), row in zip(switches, label_rows):
+                ax.annotate(f"σ → {mode}", xy=(t, 1.0), xycoords=("data", "axes fraction"),
+                            xytext=(0, 3 + 11 * row), textcoords="offset points", fontsize=8, color="0.3",
+                            ha="center", va="bottom", annotation_clip=False)
+            rows = max(label_rows, default=-1) + 1
         else:
             ax.text(0.01, 0.98, f"{len(switches)} switches (see the σ strip)", transform=ax.transAxes,
                     fontsize=8, color="0.3", va="top")
         ax.axhline(0.0, color="0.7", linewidth=0.8)
         ax.set_ylabel("error e(t) = r(t) − y(t)")
-        ax.set_title(title)
+        ax.set_title(title, pad=6 + 11 * rows)
         ax.legend(loc="upper right")
         axl.set_ylabel("|e(t)| (log scale)")
-        axl.legend(loc="upper right")
+        zeros = f"zeros drawn at {floor:.0e}" if np.any(results.e == 0) else None
+        axl.legend(loc="upper right", title=zeros, title_fontsize=7)
         axs.step(results.time, results.sigma, where="post", color="C3", linewidth=1.2)
         axs.set_ylabel("σ(t)")
         axs.yaxis.set_major_locator(MaxNLocator(integer=True))
@@ -79,10 +107,13 @@ def _draw(results, path, title):
 def plot_error(results, path, title="Regulated error e = r - y", overwrite=False):
     """Plot the error (linear and log scale) and a σ(t) strip against time; save as PNG.
 
-    Switching instants are marked with a line and labelled with the new mode
-    while there are at most :data:`MAX_LABELLED_SWITCHES` of them (lines up to
-    60 switches); beyond that the σ strip alone shows them, so the labels stay
-    readable.  ``path`` must end in ``.png``; an existing file is kept unless
+    Switching instants are marked with a line on all three panels and
+    labelled with the new mode above the top panel (in rows where switches are
+    close, so labels never overlap each other or the legend) while there are
+    at most :data:`MAX_LABELLED_SWITCHES` of them (lines up to 60 switches);
+    beyond that the σ strip alone shows them.  Exact zeros of the error are
+    drawn a decade below the smallest non-zero magnitude on the log panel
+    (and said so), so the curve has no gaps.  ``path`` must end in ``.png``; an existing file is kept unless
     ``overwrite``; the file is written atomically.
     """
     from plant_fmu.files import atomic_write

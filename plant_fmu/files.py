@@ -364,7 +364,7 @@ class OutputFolder:
     """
 
     def __init__(self, out_dir, names, force=False, empty=True):
-        self.path = Path(os.path.abspath(check_out_dir(out_dir, force, names, empty)))
+        self.path = check_out_dir(out_dir, force, names, empty)
         self.names, self.force, self.empty = tuple(names), force, empty
         self._created, self._fd, self._stage = [], None, None
 
@@ -403,7 +403,7 @@ class OutputFolder:
     def __enter__(self):
         try:
             self._claim()
-            where = self.path.parent if self._swap else self.path
+            where = self.path.absolute().parent if self._swap else self.path
             self._stage = Path(tempfile.mkdtemp(prefix=f".swreg-{self.path.name}-", dir=where))
             # mkdtemp gives 0700; the swapped-in folder gets the mode mkdir gave the folder (0777 & ~umask)
             os.chmod(self._stage, stat.S_IMODE(self.path.stat().st_mode))

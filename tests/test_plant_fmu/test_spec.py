@@ -184,3 +184,70 @@ def test_parse_sigma_forms():
     np.testing.assert_array_equal(parse_sigma({"schedule": [[0, 2], [2, 1]]}, 2, samples=4), [2, 2, 1, 1])
     with pytest.raises(SpecError, match="integer mode number"):
         parse_sigma([1, 1.5], 2)
+
+
+# --- issue 16: bad input is a SpecError (exit 2), never an internal error ----------------------------------------
+
+def _spec_dict(**changes):
+    d = default_spec().to_dict()
+    d.update(changes)
+    return d
+
+
+@pytest.mark.parametrize("change,expected", [
+    ({"sampling_time_s": 10 ** 400}, "sampling_time_s must be a positive finite number of seconds; got a number too "
+                                     "large for a float"),
+    ({"sampling_time_s": float("nan")}, "sampling_time_s must be a positive finite number of seconds; got nan"),
+    ({"sampling_time_s": 1e307}, "100 samples of sampling_time_s 1e+307 last longer than a float can hold"),
+])
+def test_absurd_numbers_are_spec_errors(change, expected):
+    with pytest.raises(SpecError) as info:
+        spec_from_dict(_spec_dict(**change))
+    assert expected in str(info.value)
+
+
+def test_an_integer_too_large_for_a_float_in_a_matrix_is_a_spec_error():
+    d = _spec_dict()
+    d["modes"]["1"]["A"][0][0] = 10 ** 400  # OverflowError in numpy before
+    with pytest.raises(SpecError, match=r"matrix A of mode 1 has an entry too large for a float"):
+        spec_from_dict(d)
+    d["experiment"]["initial_state"]["x0"] = [10 ** 400] + [0] * 5
+    d["modes"]["1"]["A"][0][0] = 0.5
+    with pytest.raises(SpecError, match=r"vector x0 has an entry too large for a float"):
+        spec_from_dict(d)
+    d = _spec_dict()
+    d["experiment"]["time_span_s"] = [0, 10 ** 400]
+    with pytest.raises(SpecError, match=r"time_span_s must have t_end > t0, both finite"):
+        spec_from_dict(d)
+
+
+def test_spec_files_are_read_strictly(tmp_path):
+    text = json.dumps(default_spec().to_dict())
+    (tmp_path / "dup.json").write_text(text.replace('{"name"', '{"name": "a", "name"', 1))
+    with pytest.raises(SpecError, match=r"the key 'name' appears twice in one object"):
+        load_spec(tmp_path / "dup.json")
+    (tmp_path / "nan.json").write_text(text[:-1] + ', "published": {"x": NaN}}')
+    with pytest.raises(SpecError, match=r"NaN is not a JSON number"):
+        load_spec(tmp_path / "nan.json")
+    (tmp_path / "dir.json").mkdir()
+    with pytest.raises(SpecError, match=r"spec file .*dir.json is a folder, not a file"):
+        load_spec(tmp_path / "dir.json")
+
+
+def test_one_home_for_unknown_fields_and_positive_numbers():
+    from plant_fmu.validate import check_fields, positive_int, positive_number
+
+    with pytest.raises(SpecError, match=r"^unknown fields 'x', 'y' in mode 1; allowed: A, B$"):
+        check_fields({"A": 1, "x": 2, "y": 3}, {"A", "B"}, "mode 1")
+    for bad in (True, "1", -1.0, 0.0, float("inf"), float("nan"), None):
+        with pytest.raises(SpecError, match=r"^T must be a positive finite number of seconds; got "):
+            positive_number(bad, "T", unit="seconds")
+    assert positive_number(0.0, "T", allow_zero=True) == 0.0 and positive_number(3, "T") == 3.0
+    for bad in (0, -2, 2.5, True):
+        with pytest.raises(SpecError, match=r"^N must be a positive integer; got "):
+            positive_int(bad, "N")
+    # the spec reader uses them
+    d = _spec_dict()
+    d["modes"]["1"]["X"] = [[1]]
+    with pytest.raises(SpecError, match=r"^unknown field 'X' in mode 1; allowed: A, Ag, B, C, D, Eg$"):
+        spec_from_dict(d)
