@@ -28,8 +28,9 @@ FORMAT = "swreg-design"
 FORMAT_VERSION = 1
 _TOP = {"format", "version", "sampling_time_s", "modes", "Pi", "certificates", "spec", "report", "notes"}
 _MODE = {"N", "M", "L", "K", "F_e", "G_e", "F_x", "Gamma"}
-#: the largest magnitude a design entry may have: beyond it products overflow and no loop can be checked
-MAX_ENTRY = 1e100
+#: the largest magnitude a design entry may have: beyond it the products of the loop that verification forms
+#: overflow (a gain of 1e60 made the JSR search fail on infinities)
+MAX_ENTRY = 1e15
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,8 +161,8 @@ def _bounded(arr, name, mode=None):
     if big.size:
         at = tuple(big[0])
         where = f"matrix {name}" + (f" of mode {mode}" if mode is not None else "")
-        raise DesignError(f"{where} has the entry {arr[at]:.3g} at row {at[0] + 1}, column {at[1] + 1}: "
-                          f"beyond {MAX_ENTRY:.0e} no product of the loop can be computed")
+        raise DesignError(f"{where} has the entry {arr[at]:.3g} at row {at[0] + 1}, column {at[1] + 1}; entries "
+                          f"beyond {MAX_ENTRY:.0e} in magnitude are refused (the loop's products would overflow)")
     return arr
 
 

@@ -12,7 +12,7 @@ def blas_thread_limit():
     integer >= 0."""
     from plant_fmu.errors import ConfigError
 
-    want = os.environ.get("SWREG_BLAS_THREADS", "1").strip()
+    want = os.environ.get("SWREG_BLAS_THREADS", "").strip() or "1"
     try:
         limit = int(want)
     except ValueError:

@@ -50,3 +50,33 @@ def test_infeasible_lmi_is_reported():
     cons = ((Term(0, 1.0, 2.0 * np.eye(2)), Term(0, -0.81, np.eye(2))),)
     res = solve_lmi(LMIProblem(dims=(2,), constraints=cons), reltol=1e-8, feastol=1e-9)
     assert res.X is None and res.status == "primal infeasible"
+
+
+def test_the_memory_refusal_names_the_sizes_and_the_binding_limit(monkeypatch):
+    """n = 400 with m = 400 has no constraint block: the message said "0 blocks up to order 0"."""
+    from plant_fmu.errors import LMISizeError
+    from regulator_fmu import sdp
+
+    monkeypatch.setattr(sdp, "available_memory", lambda: 2 ** 30)
+    monkeypatch.setattr(sdp, "_binding_limit", lambda: "ulimit -v")
+    with pytest.raises(LMISizeError) as info:
+        sdp.check_size("state-feedback LMI", (400,), [])
+    need = sdp.memory_estimate((400,), [])
+    assert str(info.value) == (
+        f"state-feedback LMI: the LMI has 80200 unknowns (1 matrix variable of order 400) and no constraint block; "
+        f"it needs about {sdp._fmt_bytes(need)} (its Schur complement is 80200 x 80200), more than 80% of the "
+        "1.0 GiB available (ulimit -v; force=True / --force-size tries anyway)")
+    assert need > 8 * 2 * 80200 ** 2  # the Schur complement twice, in float64
+
+
+def test_the_memory_guard_sees_ulimit_v():
+    """Under ulimit -v 3 GB an LMI that fits the free memory of a large machine is refused, naming the limit."""
+    import subprocess
+    import sys
+
+    code = ("import resource; resource.setrlimit(resource.RLIMIT_AS, (3 * 1024 ** 3, resource.RLIM_INFINITY)); "
+            "from regulator_fmu import sdp\n"
+            "try:\n    sdp.check_size('LMI', (150,), [150] * 4)\nexcept Exception as exc:\n    print(exc)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "(ulimit -v; force=True" in r.stdout and "of the " in r.stdout

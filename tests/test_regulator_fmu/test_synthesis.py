@@ -120,3 +120,23 @@ def test_design_must_fit_spec(example_spec, example_design):
     wrong_ts = dataclasses.replace(example_design, sampling_time=0.2)
     with pytest.raises(DesignError, match="sampling time"):
         verify(example_spec, wrong_ts)
+
+
+def test_wrong_argument_types_are_named(example_spec):
+    from plant_fmu.errors import ParameterTypeError
+
+    with pytest.raises(ParameterTypeError, match=r"^spec must be a SwitchingSystem \(load_spec\(path\) reads a spec "
+                                                 r"file\); got str 'spec.json'$"):
+        synthesize("spec.json")
+    with pytest.raises(TypeError, match=r"^options must be a SynthesisOptions .*; got str 'fast'$"):
+        synthesize(example_spec, "fast")
+
+
+@pytest.mark.parametrize("value", ["abc", "-1", "1.5"])
+def test_a_bad_blas_thread_count_is_refused(value, example_spec, monkeypatch):
+    from plant_fmu.errors import ConfigError
+
+    monkeypatch.setenv("SWREG_BLAS_THREADS", value)
+    with pytest.raises(ConfigError, match=r"^SWREG_BLAS_THREADS must be a number of threads \(0 leaves BLAS "
+                                          rf"alone\); got '{value}'$"):
+        synthesize(example_spec)

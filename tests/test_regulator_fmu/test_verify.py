@@ -75,3 +75,24 @@ def test_published_observer_inside_a_regulator(example_spec, example_json, examp
     # the published G_e are rounded to 4 decimals: the structure still holds exactly,
     # since e -> 0 relies on Π and F_e, not on G_e
     assert v.structural_residual < 1e-10
+
+
+@pytest.mark.parametrize("args,expected", [
+    (("spec.json", "DESIGN"), "spec must be a SwitchingSystem (load_spec(path) reads a spec file); got str"),
+    (("SPEC", None), "design must be a Design (load_design(path) reads a design file); got NoneType None"),
+])
+def test_wrong_argument_types_are_named(args, expected, example_spec, example_design):
+    from plant_fmu.errors import ParameterTypeError
+
+    real = {"SPEC": example_spec, "DESIGN": example_design}
+    with pytest.raises(ParameterTypeError) as info:
+        verify(*(real.get(a, a) if isinstance(a, str) else a for a in args))
+    assert str(info.value).startswith(expected) and isinstance(info.value, TypeError)
+
+
+@pytest.mark.parametrize("seconds", [-1, float("nan"), float("inf"), 0])
+def test_the_jsr_time_budget_must_be_positive_and_finite(seconds, example_spec, example_design):
+    from plant_fmu.errors import SpecError
+
+    with pytest.raises(SpecError, match=r"^max_seconds must be a positive finite number of seconds"):
+        verify(example_spec, example_design, max_seconds=seconds)
