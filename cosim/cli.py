@@ -373,7 +373,7 @@ def cmd_export(args, out):
     design = load_design(args.design)
     spec = _spec_for(design, args.spec)
     sigma = _sigma_option(args, spec.n_modes)
-    built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
+    built = export_fmus(design, spec, args.out, args.x0, args.xg0, args.xr0, sigma=sigma,
                         overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK

@@ -102,3 +102,80 @@ def test_sigma_text_forms():
         parse_sigma_text("schedule:0=1")
     with pytest.raises(SwregError, match="cannot read"):
         parse_sigma_text("one,two")
+
+
+# --- issue 16: output folders, SIGTERM, messages, the API ---------------------------------------------------------
+
+def test_sigterm_during_reproduce_leaves_nothing(tmp_path):
+    """SIGTERM is handled like Ctrl-C: no output folder, no staging folder, one line, exit 143."""
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "reproduce", "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    # wait until the run has claimed its folder and staging began (the state that was left behind before)
+    while not [p for p in tmp_path.iterdir() if p.name.startswith(".swreg-out-")] and proc.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be terminated"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and err.strip() == "swreg: terminated"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_disk_full_while_writing_names_the_target(tmp_path, monkeypatch):
+    import errno
+
+    from cosim.results import Results
+    from plant_fmu.errors import OutputError
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(Results, "_write_csv", full)
+    out = tmp_path / "out"
+    with pytest.raises(OutputError) as info:
+        reproduce(out, sigma="1x5,2x5", progress=False)
+    assert str(info.value) == f"cannot write {out / 'results.csv'}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_api_refusals_say_overwrite_true(tmp_path, example_spec, example_design):
+    from cosim.workflows import export_fmus
+    from plant_fmu.errors import OutputError
+
+    (tmp_path / "plant.fmu").write_text("mine")
+    with pytest.raises(OutputError, match=r"plant.fmu exists already; not overwriting it \(use overwrite=True\)$"):
+        export_fmus(example_design, example_spec, tmp_path)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "x").write_text("")
+    with pytest.raises(OutputError, match=r"not empty; not overwriting it \(use overwrite=True to replace"):
+        reproduce(tmp_path / "o", progress=False)
+
+
+def test_every_error_is_importable_from_each_layer():
+    import cosim
+    import plant_fmu
+    import regulator_fmu
+    from plant_fmu import errors
+
+    assert {name: getattr(plant_fmu, name) for name in errors.__all__ if name != "debug_enabled"} == \
+        {name: getattr(errors, name) for name in errors.__all__ if name != "debug_enabled"}
+    for name in ("DesignError", "NotSolvableError", "SolverError", "LMISizeError", "ConfigError",
+                 "ParameterTypeError"):
+        assert getattr(regulator_fmu, name) is getattr(errors, name)
+    for name in ("SwregError", "FMUError", "SimulationError", "OutputError", "ConfigError", "ParameterTypeError"):
+        assert getattr(cosim, name) is getattr(errors, name)
+
+
+def test_workflows_take_at_most_ten_parameters_and_fmu_options():
+    import inspect
+
+    from cosim.workflows import FMUOptions, export_fmus
+
+    assert len(inspect.signature(reproduce).parameters) <= 10
+    assert len(inspect.signature(export_fmus).parameters) <= 10
+    assert FMUOptions() == FMUOptions("native", 2)
