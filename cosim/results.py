@@ -1,4 +1,4 @@
-"""Simulation results: one row per sample, as arrays, a structured array and CSV."""
+"""Simulation results: one row per sample, as arrays and CSV."""
 
 import csv
 from dataclasses import dataclass
@@ -51,19 +51,6 @@ class Results:
 
     def __len__(self):
         return int(self.time.shape[0])
-
-    def to_structured(self):
-        """A numpy structured array with one field per column."""
-        cols = self.columns
-        dtype = [(c, np.int64 if c == "sigma" else np.float64) for c in cols]
-        out = np.zeros(len(self), dtype=dtype)
-        out["time"], out["sigma"] = self.time, self.sigma
-        p, m = self.e.shape[1], self.u.shape[1]
-        for j in range(p):
-            out[f"e[{j + 1}]"], out[f"y[{j + 1}]"], out[f"r[{j + 1}]"] = self.e[:, j], self.y[:, j], self.r[:, j]
-        for j in range(m):
-            out[f"u[{j + 1}]"] = self.u[:, j]
-        return out
 
     def to_csv(self, path, overwrite=False):
         """Write the results as CSV: a header row, then one row per sample.

@@ -60,11 +60,6 @@ class LMIProblem:
     constraints: tuple
     eps: float = 1e-7
 
-    @property
-    def n_unknowns(self):
-        """Number of scalar unknowns (the lower triangles of the variables)."""
-        return sum(d * (d + 1) // 2 for d in self.dims)
-
 
 @dataclass(frozen=True, eq=False)
 class SDPResult:

@@ -52,6 +52,18 @@ def example_design(example_spec):
     return synthesize(example_spec)
 
 
+@pytest.fixture(scope="session")
+def c_compiler():
+    """The C compiler command swreg uses (:func:`plant_fmu.fmi.native.find_compiler`); skips without one."""
+    from plant_fmu import FMUError
+    from plant_fmu.fmi.native import find_compiler
+
+    try:
+        return find_compiler()
+    except FMUError:
+        pytest.skip("needs a C compiler")
+
+
 @pytest.fixture(scope="module", params=["native", "pythonfmu"])
 def backend(request):
     """Each FMU backend in turn: the same FMU suite runs on every backend (native skipped without a C compiler)."""

@@ -66,11 +66,6 @@ class Variable:
     min: object = None
     max: object = None
 
-    @property
-    def settable(self):
-        """True for inputs and (tunable or fixed) parameters."""
-        return self.causality in ("input", "parameter")
-
 
 @dataclass(frozen=True, eq=False)
 class Interface:
@@ -117,12 +112,6 @@ class Interface:
     def group(self, name):
         """The variables of group ``name`` in index order (a scalar is a group of one)."""
         return [v for v in self.variables if v.group == name]
-
-    def names(self, group):
-        return [v.name for v in self.group(group)]
-
-    def vrs(self, group):
-        return [v.vr for v in self.group(group)]
 
     def count(self, group):
         return len(self.group(group))

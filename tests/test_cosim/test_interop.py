@@ -163,24 +163,21 @@ def test_doctor_lines():
     assert keys == ["export LD_PRELOAD", "export PYTHONHOME", "export PYTHONPATH"]
 
 
-def _c_host(tmp_path):
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        pytest.skip("needs a C compiler")
+def _c_host(tmp_path, cc):
     from cosim.interop.c_host import HOST_SOURCE
 
     exe = tmp_path / "swreg_fmi_host"
-    subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True,
+    subprocess.run([*cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True,
                    capture_output=True, text=True, timeout=300)
     return exe
 
 
-def test_c_host_equals_master(tmp_path, exported, example_spec, backend):
+def test_c_host_equals_master(tmp_path, exported, example_spec, backend, c_compiler):
     """The C host on native FMUs runs with an empty environment (env -i); pythonfmu FMUs need the doctor's lines."""
     from cosim.interop.c_host import write_host_config
     from cosim.doctor import host_environment
 
-    exe = _c_host(tmp_path)
+    exe = _c_host(tmp_path, c_compiler)
     sigma = example_spec.experiment.sigma
     cfg = write_host_config(exported["plant.fmu"], exported["regulator.fmu"], sigma, tmp_path)
     if backend == "native":
@@ -198,14 +195,14 @@ def test_c_host_equals_master(tmp_path, exported, example_spec, backend):
     np.testing.assert_allclose(rows[:, 1:], master.e, rtol=0, atol=1e-12)
 
 
-def test_c_host_cannot_load_pythonfmu_fmus_without_python(tmp_path, exported, example_spec, backend):
+def test_c_host_cannot_load_pythonfmu_fmus_without_python(tmp_path, exported, example_spec, backend, c_compiler):
     """What issue 7 measured, kept as a check that the README's advice is still needed: a pythonfmu FMU does not load
     in a host with an empty environment, and the host says why instead of crashing."""
     if backend != "pythonfmu":
         pytest.skip("pythonfmu backend only")
     from cosim.interop.c_host import write_host_config
 
-    exe = _c_host(tmp_path)
+    exe = _c_host(tmp_path, c_compiler)
     cfg = write_host_config(exported["plant.fmu"], exported["regulator.fmu"], example_spec.experiment.sigma,
                             tmp_path)
     r = subprocess.run(["env", "-i", str(exe), str(cfg)], capture_output=True, text=True, timeout=300)

@@ -610,13 +610,12 @@ def test_event_mode_state_cannot_go_to_a_step_mode_only_instance(fmus3):
         b.close()
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
-def test_c_host_in_event_mode_equals_numpy(tmp_path, fmus3, example_spec, example_design):
+def test_c_host_in_event_mode_equals_numpy(tmp_path, fmus3, example_spec, example_design, c_compiler):
     """cosim/host/swreg_fmi3_host.c: dlopen, the FMI 3.0 C API, Event Mode at every sample; no Python."""
     from cosim.interop.c_host import HOST3_SOURCE, write_host_config
 
     exe = tmp_path / "swreg_fmi3_host"
-    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST3_SOURCE), "-ldl"],
+    subprocess.run([*c_compiler, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST3_SOURCE), "-ldl"],
                    check=True, capture_output=True, text=True, timeout=300)
     rng = np.random.default_rng(9)
     sigma = rng.integers(1, 3, size=80)
