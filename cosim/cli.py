@@ -1,12 +1,10 @@
-"""The ``swreg`` command line (also ``python -m cosim``).
+"""The ``swreg`` command line (also ``python -m cosim``); the parser is built from one table, :data:`COMMANDS`.
 
-Errors are one line on stderr and a non-zero exit code, never a traceback
-(set ``SWREG_DEBUG=1`` to see one).  Only the standard library is imported at
-start-up; each command imports what it needs (only ``synthesize``,
-``verify`` and ``reproduce`` import cvxpy), so ``swreg --help`` is quick and a
-Ctrl-C from the moment the command line runs ends with ``swreg: interrupted``
-(exit 130); SIGTERM is handled the same way (``swreg: terminated``, exit 143):
-outputs are removed half-built, staging folders too.
+Errors are one line on stderr and a non-zero exit code, never a traceback (set ``SWREG_DEBUG=1`` to see one).
+Only the standard library is imported at start-up; each command imports what it needs (only ``synthesize``,
+``verify`` and ``reproduce`` import cvxpy), so ``swreg --help`` is quick and a Ctrl-C from the moment the
+command line runs ends with ``swreg: interrupted`` (exit 130).  SIGTERM is handled the same way (``swreg:
+terminated``, exit 143): nothing half-built is left, no staging folder either.
 """
 
 import argparse
@@ -20,43 +18,24 @@ from cosim.progress import TerminalProgress
 
 __all__ = ["TerminalProgress", "main", "parse_sigma_text"]
 
+# the exit codes (1, 2, 3: plant_fmu.errors.exit_status); 130 and 143: Ctrl-C and SIGTERM
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
 _SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
 
 
 def _swreg_error(message):
-    from plant_fmu.errors import SwregError
+    import plant_fmu  # its names load on first use: start-up stays at the standard library
 
-    return SwregError(message)
+    return plant_fmu.SwregError(message)
 
 
 def load_spec(path):
-    """:func:`plant_fmu.spec.load_spec`, imported when first needed."""
-    from plant_fmu.spec import load_spec as load
+    import plant_fmu
 
-    return load(path)
-
-
-def _version():
-    """swreg's version (:data:`plant_fmu.__version__`, read without importing numpy)."""
-    from plant_fmu import __version__
-
-    return __version__
+    return plant_fmu.load_spec(path)
 
 
-class _VersionAction(argparse.Action):
-    """``--version``, looked up only when asked for (start-up stays at the standard library)."""
-
-    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
-        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        print(f"swreg {_version()}")
-        parser.exit()
-
-
-# the synthesis default, written out so that --help need not import the synthesis (and cvxpy);
-# tests/test_hardening.py checks it against regulator_fmu.synthesis.DEFAULT_ALPHA
+# the synthesis default, written out so that --help need not import cvxpy (a test compares the two)
 HELP_DEFAULT_ALPHA = 0.9
 
 
@@ -66,15 +45,6 @@ def _synthesis_options(args):
     kwargs = {k: v for k, v in (("feedback_alpha", args.alpha_feedback), ("observer_alpha", args.alpha_observer))
               if v is not None}
     return SynthesisOptions(gain_objective=args.gain_objective, **kwargs)
-
-
-def _add_synthesis_options(p):
-    p.add_argument("--alpha-feedback", type=float, default=None, metavar="A",
-                   help=f"decay rate per sample of the state feedback (default {HELP_DEFAULT_ALPHA})")
-    p.add_argument("--alpha-observer", type=float, default=None, metavar="A",
-                   help=f"decay rate per sample of the output injection (default {HELP_DEFAULT_ALPHA})")
-    p.add_argument("--gain-objective", choices=["min_gain", "max_decay"], default="min_gain",
-                   help="shrink gains as far as the decay rate allows (default) or keep the most contracting ones")
 
 
 def cmd_synthesize(args, out):
@@ -118,33 +88,70 @@ def _load_verify_inputs(paths):
 
 
 def cmd_verify(args, out):
-    from regulator_fmu.verification import verify
-
     from plant_fmu.validate import positive_number
+    from regulator_fmu.verification import verify
 
     positive_number(args.jsr_seconds, "--jsr-seconds", unit="seconds")
     spec, design = _load_verify_inputs(args.files)
     with TerminalProgress() as progress:
         result = verify(spec, design, depth=args.depth, max_seconds=args.jsr_seconds, force=args.force_size,
                         progress=progress)
-    if args.json:
-        print(json.dumps(result.to_dict()), file=out)
-    else:
-        print(result.text(), file=out)
+    print(json.dumps(result.to_dict()) if args.json else result.text(), file=out)
     return EXIT_OK if result.certified else EXIT_FAIL
 
 
-def _add_backend_option(p):
-    p.add_argument("--backend", choices=("native", "pythonfmu"), default="native",
-                   help="how the FMUs are built: 'native' (generated C compiled with the system C compiler; the FMUs "
-                        "need nothing from the host; default) or 'pythonfmu' (Python slaves; no compiler needed, "
-                        "but the host must provide Python and numpy)")
+def _arg(*flags, **options):
+    return flags, options  # one add_argument call as data
 
 
-def _add_fmi_version_option(p):
-    p.add_argument("--fmi-version", type=int, choices=[2, 3], default=2,
-                   help="FMI 2.0 Co-Simulation (default) or FMI 3.0 Co-Simulation with Event Mode (native backend "
-                        "only); the master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows")
+def _add(p, arguments):
+    for flags, options in arguments:
+        p.add_argument(*flags, **options)
+
+
+_SPEC = _arg("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
+_SPEC_AND_DESIGN = _arg("files", nargs="+", metavar="[SPEC] DESIGN", help="optional spec file, then the design file "
+                        "(spec default: the one inside the design, else the built-in example)")
+_FORCE_SIZE = _arg("--force-size", action="store_true",
+                   help="solve LMIs even when they look too large for the free memory")
+_SYNTHESIS = (
+    _arg("--alpha-feedback", type=float, default=None, metavar="A",
+         help=f"decay rate per sample of the state feedback (default {HELP_DEFAULT_ALPHA})"),
+    _arg("--alpha-observer", type=float, default=None, metavar="A",
+         help=f"decay rate per sample of the output injection (default {HELP_DEFAULT_ALPHA})"),
+    _arg("--gain-objective", choices=["min_gain", "max_decay"], default="min_gain",
+         help="shrink gains as far as the decay rate allows (default) or keep the most contracting ones"))
+_FMUS = (
+    _arg("--backend", choices=("native", "pythonfmu"), default="native",
+         help="how the FMUs are built: 'native' (generated C compiled with the system C compiler; the FMUs need "
+              "nothing from the host; default) or 'pythonfmu' (Python slaves; no compiler needed, but the host must "
+              "provide Python and numpy)"),
+    _arg("--fmi-version", type=int, choices=[2, 3], default=2,
+         help="FMI 2.0 Co-Simulation (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only); the "
+              "master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows"))
+
+
+def _vector(text):
+    try:
+        return [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}") from None
+
+
+_STATES = tuple(_arg(f"--{name}", type=_vector, default=None, metavar="V1,V2,..", help=f"initial {what} state")
+                for name, what in (("x0", "plant"), ("xg0", "exosystem"), ("xr0", "regulator")))
+
+
+def _sigma(default):
+    return (_arg("--sigma", default=None, help="switching signal: modes per sample '1,1,2,...', run lengths "
+                 "'1x30,2x40,1x30', or a schedule of first samples 'schedule:0=1,30=2,70=1' with --samples "
+                 f"(default: {default})"),
+            _arg("--samples", type=int, default=None,
+                 help="number of samples of a schedule (or the length a per-sample --sigma must have)"))
+
+
+def _add_state_options(p, regulator):
+    _add(p, _STATES if regulator else _STATES[:2])
 
 
 def _command(sub, name, help, examples):
@@ -208,81 +215,6 @@ def cmd_campaign(args, out):
 # --- end of swreg campaign ------------------------------------------------------------------------------------------
 
 
-def _spec_argument(p):
-    p.add_argument("spec", nargs="?", default=None, help="spec JSON file (default: the built-in example)")
-
-
-def _force_size_option(p):
-    p.add_argument("--force-size", action="store_true",
-                   help="solve LMIs even when they look too large for the free memory")
-
-
-def _synthesize_arguments(p):
-    _spec_argument(p)
-    p.add_argument("-o", "--out", dest="output", default="design.json", metavar="DESIGN.json",
-                   help="design file to write (default design.json)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing design file")
-    _force_size_option(p)
-    _add_synthesis_options(p)
-
-
-def _verify_arguments(p):
-    p.add_argument("files", nargs="+", metavar="[SPEC] DESIGN",
-                   help="optional spec file, then the design file (spec default: the one inside the design, "
-                        "else the built-in example)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--depth", type=int, default=None,
-                   help="longest product length for the JSR lower bound (a positive integer)")
-    p.add_argument("--jsr-seconds", type=float, default=30.0, metavar="S",
-                   help="time budget of the JSR lower-bound search (default 30; the output says how far it got)")
-    _force_size_option(p)
-
-
-def _reproduce_arguments(p):
-    _spec_argument(p)
-    p.add_argument("-o", "--out", default="swreg-out", metavar="DIR", help="output folder (default swreg-out)")
-    p.add_argument("--force", action="store_true", help="replace swreg's files in an existing output folder")
-    _add_state_options(p, regulator=True)
-    _add_sigma_options(p, "the spec's experiment")
-    _add_synthesis_options(p)
-    _add_backend_option(p)
-    _add_fmi_version_option(p)
-
-
-def _export_arguments(p):
-    p.add_argument("design", help="design JSON file")
-    p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
-                                                "built-in example)")
-    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
-    _add_state_options(p, regulator=True)
-    _add_sigma_options(p, "the spec's experiment, else the built-in example's")
-    _add_backend_option(p)
-    _add_fmi_version_option(p)
-
-
-def _simulate_arguments(p):
-    p.add_argument("plant", help="plant FMU")
-    p.add_argument("regulator", help="regulator FMU")
-    p.add_argument("-o", "--out", dest="output", default=None, metavar="CSV",
-                   help="write the results as CSV to this file")
-    p.add_argument("--force", action="store_true", help="overwrite an existing CSV or PNG file")
-    p.add_argument("--plot", default=None, metavar="PNG", help="also plot the error to this PNG file")
-    p.add_argument("--engine", choices=["fmpy", "libcosim"], default="fmpy",
-                   help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' "
-                        "extra; at a switching instant its u(k) uses the previous mode, see the README)")
-    p.add_argument("--coupling", choices=["exact", "jacobi"], default="exact",
-                   help="fmpy engine: 'exact' (default), the paper's loop (FMI 3.0: in Event Mode; FMI 2.0: relies on "
-                        "the FMUs answering reads after writes, which FMI 2.0 does not promise) or 'jacobi', the "
-                        "conforming order of libcosim (a feedthrough arrives one sample late)")
-    _add_state_options(p, regulator=True)
-    _add_sigma_options(p, "the table of switching.fmu beside the plant FMU, as the export wrote it")
-
-
-def _no_arguments(p):
-    pass
-
-
 def build_parser():
     """The ``swreg`` parser, built from :data:`COMMANDS` (and the campaign's own block)."""
     parser = argparse.ArgumentParser(prog="swreg", description="Switching regulators for linear switching systems: "
@@ -292,11 +224,14 @@ def build_parser():
                                             "  swreg simulate out/plant.fmu out/regulator.fmu -o results.csv\n"
                                             "Set SWREG_DEBUG=1 to see a traceback on errors.",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action=_VersionAction, help="print swreg's version and exit")
+    from plant_fmu import __version__  # the package's __init__ only: no numpy
+
+    parser.add_argument("--version", action="version", version=f"swreg {__version__}",
+                        help="print swreg's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, help, examples, arguments, command in COMMANDS:
         p = _command(sub, name, help, examples)
-        arguments(p)
+        _add(p, arguments)
         p.set_defaults(func=command)
     _add_campaign_parser(sub)
     return parser
@@ -317,21 +252,6 @@ def _vector(text):
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers; got {text!r}") from None
 
 
-def _add_state_options(p, regulator):
-    p.add_argument("--x0", type=_vector, default=None, metavar="V1,V2,..", help="initial plant state")
-    p.add_argument("--xg0", type=_vector, default=None, metavar="V1,V2,..", help="initial exosystem state")
-    if regulator:
-        p.add_argument("--xr0", type=_vector, default=None, metavar="V1,V2,..", help="initial regulator state")
-
-
-def _add_sigma_options(p, default):
-    p.add_argument("--sigma", default=None,
-                   help="switching signal: modes per sample '1,1,2,...', run lengths '1x30,2x40,1x30', or a "
-                        f"schedule of first samples 'schedule:0=1,30=2,70=1' with --samples (default: {default})")
-    p.add_argument("--samples", type=int, default=None, help="number of samples of a schedule (or the length "
-                                                              "a per-sample --sigma must have)")
-
-
 def parse_sigma_text(text, samples=None, n_modes=None):
     """Parse the --sigma forms into a per-sample list of modes (see :func:`plant_fmu.signals.parse_sigma_text`)."""
     from plant_fmu.signals import parse_sigma_text as parse
@@ -341,15 +261,9 @@ def parse_sigma_text(text, samples=None, n_modes=None):
 
 def _sigma_option(args, n_modes=None):
     """The --sigma/--samples pair as an array, ``None`` when --sigma is not given (--samples alone is refused)."""
-    from plant_fmu.signals import parse_sigma_text as parse
+    from plant_fmu.signals import sigma_option
 
-    if args.sigma is None:
-        if args.samples is not None:
-            raise _swreg_error("--samples needs --sigma (a schedule, or a per-sample signal to check)")
-        return None
-    if not args.sigma.strip():
-        raise _swreg_error("--sigma is empty; give modes such as 1,1,2, 1x30,2x70 or schedule:0=1,30=2")
-    return parse(args.sigma, args.samples, n_modes)
+    return sigma_option(args.sigma, args.samples, n_modes)
 
 
 def cmd_reproduce(args, out):
@@ -420,27 +334,21 @@ def _simulation_sigma(args, out):
 
 def cmd_simulate(args, out):
     from plant_fmu.files import check_targets, staged
+    from plant_fmu.inputs import check_input
     from plant_fmu.signals import check_samples, result_bytes
+
+    from cosim.workflows import simulate_fmus
 
     targets = [(args.output, None)] if args.output is not None else []
     targets += [(args.plot, ".png")] if args.plot is not None else []
     check_targets(targets, args.force)  # every output is checked before the co-simulation
-    from plant_fmu.inputs import check_input
-
     for path in (args.plant, args.regulator):
         check_input(path, "FMU file")
     sigma = _simulation_sigma(args, out)
     p, m = _interface_counts(args.plant)
     check_samples(len(sigma), result_bytes(1, max(p, 1), max(m, 1)), what="the results")
-    if args.engine == "libcosim":
-        from cosim.workflows import simulate_libcosim
-
-        results = simulate_libcosim(args.plant, args.regulator, sigma.tolist(), args.x0, args.xg0, args.xr0)
-    else:
-        from cosim.master import cosimulate
-
-        results = cosimulate(args.plant, args.regulator, sigma, x0=args.x0, xg0=args.xg0, xr0=args.xr0,
-                             coupling=args.coupling)
+    results = simulate_fmus(args.plant, args.regulator, sigma, (args.x0, args.xg0, args.xr0), args.engine,
+                            args.coupling)
     with staged(targets, force=args.force) as stage:
         if args.output:
             results.to_csv(stage[args.output])
@@ -461,33 +369,60 @@ COMMANDS = (
      ["swreg synthesize -o design.json              # the built-in example",
       "swreg synthesize my_system.json -o design.json --alpha-feedback 0.8",
       "swreg synthesize my_system.json -o design.json --force   # replace design.json"],
-     _synthesize_arguments, cmd_synthesize),
+     (_SPEC, _arg("-o", "--out", dest="output", default="design.json", metavar="DESIGN.json",
+                  help="design file to write (default design.json)"),
+      _arg("--force", action="store_true", help="overwrite an existing design file"), _FORCE_SIZE, *_SYNTHESIS),
+     cmd_synthesize),
     ("verify", "verify a regulator design against a spec",
-     ["swreg verify design.json", "swreg verify my_system.json design.json --json"], _verify_arguments, cmd_verify),
+     ["swreg verify design.json", "swreg verify my_system.json design.json --json"],
+     (_SPEC_AND_DESIGN, _arg("--json", action="store_true", help="print one JSON object"),
+      _arg("--depth", type=int, default=None,
+           help="longest product length for the JSR lower bound (a positive integer)"),
+      _arg("--jsr-seconds", type=float, default=30.0, metavar="S",
+           help="time budget of the JSR lower-bound search (default 30; the output says how far it got)"),
+      _FORCE_SIZE), cmd_verify),
     ("reproduce", "the paper's experiment end to end on the built-in example (or a spec)",
      ["swreg reproduce -o swreg-out",
       "swreg reproduce my_system.json -o out --sigma 1x50,2x50",
       "swreg reproduce -o out --force --xg0 2,0,1,0   # replace swreg's files in out/",
       "swreg reproduce -o out3 --fmi-version 3   # FMI 3.0 FMUs, co-simulated in Event Mode"],
-     _reproduce_arguments, cmd_reproduce),
+     (_SPEC, _arg("-o", "--out", default="swreg-out", metavar="DIR", help="output folder (default swreg-out)"),
+      _arg("--force", action="store_true", help="replace swreg's files in an existing output folder"),
+      *_STATES, *_sigma("the spec's experiment"), *_SYNTHESIS, *_FMUS), cmd_reproduce),
     ("export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
      ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
-      "swreg export design.json -o fmus --spec my_system.json --force"], _export_arguments, cmd_export),
+      "swreg export design.json -o fmus --spec my_system.json --force"],
+     (_arg("design", help="design JSON file"),
+      _arg("--spec", default=None, help="spec JSON file (default: the one inside the design, else the built-in "
+                                         "example)"),
+      _arg("-o", "--out", required=True, metavar="DIR", help="output folder"),
+      _arg("--force", action="store_true", help="overwrite existing FMUs in the folder"),
+      *_STATES, *_sigma("the spec's experiment, else the built-in example's"), *_FMUS), cmd_export),
     ("simulate", "co-simulate a plant FMU and a regulator FMU",
      ["swreg simulate fmus/plant.fmu fmus/regulator.fmu -o results.csv --plot error.png",
       "swreg simulate plant.fmu regulator.fmu --sigma schedule:0=1,50=2 --samples 100",
-      "swreg simulate plant.fmu regulator.fmu --engine libcosim"], _simulate_arguments, cmd_simulate),
+      "swreg simulate plant.fmu regulator.fmu --engine libcosim"],
+     (_arg("plant", help="plant FMU"), _arg("regulator", help="regulator FMU"),
+      _arg("-o", "--out", dest="output", default=None, metavar="CSV", help="write the results as CSV to this file"),
+      _arg("--force", action="store_true", help="overwrite an existing CSV or PNG file"),
+      _arg("--plot", default=None, metavar="PNG", help="also plot the error to this PNG file"),
+      _arg("--engine", choices=["fmpy", "libcosim"], default="fmpy",
+           help="co-simulation engine: swreg's fmpy master (default) or OSP libcosim (needs the 'interop' extra; at "
+                "a switching instant its u(k) uses the previous mode, see the README)"),
+      _arg("--coupling", choices=["exact", "jacobi"], default="exact",
+           help="fmpy engine: 'exact' (default), the paper's loop (FMI 3.0: in Event Mode; FMI 2.0: relies on the "
+                "FMUs answering reads after writes, which FMI 2.0 does not promise) or 'jacobi', the conforming "
+                "order of libcosim (a feedthrough arrives one sample late)"),
+      *_STATES, *_sigma("the table of switching.fmu beside the plant FMU, as the export wrote it")), cmd_simulate),
     ("doctor", "print the environment a non-Python FMI host needs for swreg's FMUs",
-     ["swreg doctor", "eval \"$(swreg doctor)\"   # then start the FMI host from this shell"], _no_arguments,
-     cmd_doctor),
+     ["swreg doctor", "eval \"$(swreg doctor)\"   # then start the FMI host from this shell"], (), cmd_doctor),
 )
 
 
 def _print_warnings(caught):
     """Print swreg's own warnings (one line each) on stderr."""
     for w in caught:
-        module = getattr(w.category, "__module__", "") or ""
-        if module.split(".")[0] in _SWREG_MODULES:
+        if (getattr(w.category, "__module__", "") or "").split(".")[0] in _SWREG_MODULES:
             print(f"swreg: warning: {w.message}", file=sys.stderr)
 
 
@@ -529,7 +464,7 @@ def main(argv=None, out=None):
     hint = force_hint()
     force_hint("--force")  # refusals name the command line's option
     try:
-        return _main(argv, out)
+        return _run(build_parser().parse_args(argv), sys.stdout if out is None else out)
     except KeyboardInterrupt:
         print("swreg: terminated" if _Interrupt.terminated else "swreg: interrupted", file=sys.stderr)
         return EXIT_TERMINATED if _Interrupt.terminated else EXIT_INTERRUPTED
@@ -539,43 +474,25 @@ def main(argv=None, out=None):
             signal.signal(signum, handler)
 
 
-def _main(argv, out):
-    out = sys.stdout if out is None else out
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from plant_fmu.errors import debug_enabled
+def _run(args, out):
+    """The command, with swreg's warnings on stderr and an error as one line (the traceback with SWREG_DEBUG)."""
+    from plant_fmu.errors import debug_enabled, exit_status
 
-    debug = debug_enabled()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                code = args.func(args, out)
+                return args.func(args, out)
             finally:
                 _print_warnings(caught)
-        return code
     except Exception as exc:
-        if debug:
+        if debug_enabled():
             raise
         if _Interrupt.count:  # Ctrl-C inside an FMU surfaces as an FMU failure
             raise KeyboardInterrupt from None
-        code, line = _one_line(exc)
+        code, line = exit_status(exc)
         print(line, file=sys.stderr)
         return code
-
-
-def _one_line(exc):
-    """The exit code and the one line that report ``exc``."""
-    from plant_fmu.errors import NotSolvableError, SwregError
-
-    if isinstance(exc, NotSolvableError):
-        return EXIT_FAIL, f"swreg: {exc}"
-    if isinstance(exc, (SwregError, OSError)):
-        return EXIT_USAGE, f"swreg: error: {exc}"
-    if isinstance(exc, MemoryError):
-        return EXIT_USAGE, "swreg: error: out of memory; use fewer samples or a smaller system"
-    return EXIT_INTERNAL, (f"swreg: internal error ({type(exc).__name__}): {exc}; rerun with SWREG_DEBUG=1 "
-                           "for details")
 
 
 if __name__ == "__main__":

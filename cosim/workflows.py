@@ -15,7 +15,7 @@ from plant_fmu.spec import default_spec
 
 from cosim.progress import phase_reporter
 
-__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "FMUOptions", "export_fmus", "reproduce", "simulate_libcosim"]
+__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "FMUOptions", "export_fmus", "reproduce", "simulate_fmus", "simulate_libcosim"]
 
 OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
                 "summary.json")
@@ -264,6 +264,19 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     return ExperimentResult(out_dir=out_dir, files={name: out_dir / name for name in OUTPUT_FILES}, report=report, verification=verification,
                             results=results, reference=reference, deviation=deviation,
                             initial_state={"x0": x0, "xg0": xg0, "xr0": xr0})
+
+
+def simulate_fmus(plant, regulator, sigma, state=(None, None, None), engine="fmpy", coupling="exact"):
+    """Co-simulate two FMUs under ``sigma`` (an array) with swreg's fmpy master or OSP libcosim; a Results.
+
+    ``state`` is ``(x0, xg0, xr0)`` (``None``: the FMUs' start values); ``coupling`` applies to the fmpy engine.
+    """
+    x0, xg0, xr0 = state
+    if engine == "libcosim":
+        return simulate_libcosim(plant, regulator, sigma.tolist(), x0, xg0, xr0)
+    from cosim.master import cosimulate
+
+    return cosimulate(plant, regulator, sigma, x0=x0, xg0=xg0, xr0=xr0, coupling=coupling)
 
 
 def simulate_libcosim(plant, regulator, sigma, x0=None, xg0=None, xr0=None):

@@ -22,6 +22,7 @@ __all__ = [
     "ConfigError",
     "ParameterTypeError",
     "debug_enabled",
+    "exit_status",
 ]
 
 
@@ -93,3 +94,20 @@ def debug_enabled():
     so a user sees one line and a developer sees the cause.
     """
     return os.environ.get("SWREG_DEBUG", "") not in ("", "0")
+
+
+def exit_status(exc):
+    """``(exit code, line)`` that report ``exc`` on the command line (the README's exit codes).
+
+    1 for a problem that has no solution (:class:`NotSolvableError`), 2 for
+    bad input (every :class:`SwregError`, an ``OSError``, a ``MemoryError``),
+    3 for anything else: an internal error, with the hint to rerun with
+    ``SWREG_DEBUG=1``.
+    """
+    if isinstance(exc, NotSolvableError):
+        return 1, f"swreg: {exc}"
+    if isinstance(exc, (SwregError, OSError)):
+        return 2, f"swreg: error: {exc}"
+    if isinstance(exc, MemoryError):
+        return 2, "swreg: error: out of memory; use fewer samples or a smaller system"
+    return 3, f"swreg: internal error ({type(exc).__name__}): {exc}; rerun with SWREG_DEBUG=1 for details"

@@ -35,6 +35,7 @@ __all__ = [
     "parse_sigma_text",
     "result_bytes",
     "schedule_to_sigma",
+    "sigma_option",
 ]
 
 _DICT_FIELDS = {"rule", "per_sample", "schedule", "samples"}
@@ -376,6 +377,20 @@ def parse_sigma_text(text, samples=None, n_modes=None, samples_name="--samples")
         raise SpecError(f"the switching signal has {total} samples; {samples_name} is {samples}")
     out = np.repeat(np.array([m for m, _ in runs], dtype=int), [c for _, c in runs])
     return check_sigma_modes(out, n_modes)
+
+
+def sigma_option(text, samples=None, n_modes=None):
+    """The command line's ``--sigma``/``--samples`` pair as an array; ``None`` without ``--sigma``.
+
+    ``--samples`` alone and an empty ``--sigma`` are refused (:class:`SpecError`).
+    """
+    if text is None:
+        if samples is not None:
+            raise SpecError("--samples needs --sigma (a schedule, or a per-sample signal to check)")
+        return None
+    if not text.strip():
+        raise SpecError("--sigma is empty; give modes such as 1,1,2, 1x30,2x70 or schedule:0=1,30=2")
+    return parse_sigma_text(text, samples, n_modes)
 
 
 def fmu_mode_count(path):

@@ -162,8 +162,8 @@ def test_every_error_is_importable_from_each_layer():
     import regulator_fmu
     from plant_fmu import errors
 
-    assert {name: getattr(plant_fmu, name) for name in errors.__all__ if name != "debug_enabled"} == \
-        {name: getattr(errors, name) for name in errors.__all__ if name != "debug_enabled"}
+    classes = [name for name in errors.__all__ if isinstance(getattr(errors, name), type)]
+    assert len(classes) == 12 and all(getattr(plant_fmu, name) is getattr(errors, name) for name in classes)
     for name in ("DesignError", "NotSolvableError", "SolverError", "LMISizeError", "ConfigError",
                  "ParameterTypeError"):
         assert getattr(regulator_fmu, name) is getattr(errors, name)
