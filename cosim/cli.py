@@ -20,7 +20,6 @@ __all__ = ["TerminalProgress", "main", "parse_sigma_text"]
 
 # the exit codes (1, 2, 3: plant_fmu.errors.exit_status); 130 and 143: Ctrl-C and SIGTERM
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 3, 130, 143
-_SWREG_MODULES = ("plant_fmu", "regulator_fmu", "cosim")
 
 
 def _swreg_error(message):
@@ -156,7 +155,8 @@ def _add_state_options(p, regulator):
 
 def _command(sub, name, help, examples):
     return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".",
-                          epilog="examples:\n" + "\n".join(f"  {e}" for e in examples), formatter_class=argparse.RawDescriptionHelpFormatter)
+                          epilog="examples:\n" + "\n".join(f"  {e}" for e in examples),
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 # --- swreg campaign (issue 9): parser block and command, kept together -------------------------------------------
@@ -422,7 +422,7 @@ COMMANDS = (
 def _print_warnings(caught):
     """Print swreg's own warnings (one line each) on stderr."""
     for w in caught:
-        if (getattr(w.category, "__module__", "") or "").split(".")[0] in _SWREG_MODULES:
+        if (getattr(w.category, "__module__", "") or "").split(".")[0] in ("plant_fmu", "regulator_fmu", "cosim"):
             print(f"swreg: warning: {w.message}", file=sys.stderr)
 
 

@@ -15,7 +15,8 @@ from plant_fmu.spec import default_spec
 
 from cosim.progress import phase_reporter
 
-__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "FMUOptions", "export_fmus", "reproduce", "simulate_fmus", "simulate_libcosim"]
+__all__ = ["EXPORT_FILES", "OUTPUT_FILES", "PHASES", "ExperimentResult", "FMUOptions", "export_fmus", "reproduce",
+           "simulate_fmus", "simulate_libcosim"]
 
 OUTPUT_FILES = ("design.json", "plant.fmu", "regulator.fmu", "switching.fmu", "system.ssp", "results.csv", "error.png",
                 "summary.json")
@@ -261,8 +262,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         }
         atomic_write(tmp["summary.json"], json.dumps(summary, indent=1))
     report_phase("done")
-    return ExperimentResult(out_dir=out_dir, files={name: out_dir / name for name in OUTPUT_FILES}, report=report, verification=verification,
-                            results=results, reference=reference, deviation=deviation,
+    return ExperimentResult(out_dir=out_dir, files={name: out_dir / name for name in OUTPUT_FILES}, report=report,
+                            verification=verification, results=results, reference=reference, deviation=deviation,
                             initial_state={"x0": x0, "xg0": xg0, "xr0": xr0})
 
 

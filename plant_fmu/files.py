@@ -223,6 +223,17 @@ def atomic_write(path, data, force=False, suffix=None, error=OutputError):
     return path
 
 
+def _make_folders(folder, created):
+    """Create ``folder`` and its missing parents, appending each one created to ``created`` (parents first)."""
+    missing = []
+    while not folder.exists():
+        missing.append(folder)
+        folder = folder.parent
+    for folder in reversed(missing):
+        folder.mkdir()
+        created.append(folder)
+
+
 class Staging:
     """Temporary paths for a set of targets; see :func:`staged`.
 
@@ -243,15 +254,8 @@ class Staging:
         parent = target.parent
         key = os.path.abspath(parent)
         if key not in self._folders:
-            missing = []
-            folder = parent
-            while not folder.exists():
-                missing.append(folder)
-                folder = folder.parent
             try:
-                for folder in reversed(missing):
-                    folder.mkdir()
-                    self._created.append(folder)
+                _make_folders(parent, self._created)
                 self._folders[key] = Path(tempfile.mkdtemp(prefix=".swreg-", dir=parent))
             except OSError as exc:
                 raise _os_error(target, exc) from None
@@ -374,14 +378,8 @@ class OutputFolder:
         return self._stage / name
 
     def _claim(self):
-        folder, missing = self.path, []
-        while not folder.exists():
-            missing.append(folder)
-            folder = folder.parent
         try:
-            for folder in reversed(missing):
-                folder.mkdir()
-                self._created.append(folder)
+            _make_folders(self.path, self._created)
             self._fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
         except OSError as exc:
             raise _os_error(self.path, exc) from None

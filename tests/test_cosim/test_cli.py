@@ -211,3 +211,20 @@ def test_doctor_fails_when_the_default_backend_cannot_build():
     assert r.returncode == 1
     assert "# problem: the default backend cannot build FMUs: the C compiler CC='/nonexistent/cc' was not found" \
         in r.stdout
+
+
+def test_the_parser_is_built_from_one_table_of_commands(capsys):
+    from cosim.cli import COMMANDS, build_parser
+
+    parser = build_parser()
+    names = [name for name, *_ in COMMANDS]
+    assert names == ["synthesize", "verify", "reproduce", "export", "simulate", "doctor"]
+    for name, _, examples, arguments, _ in COMMANDS:
+        with pytest.raises(SystemExit):
+            parser.parse_args([name, "--help"])
+        text = capsys.readouterr().out
+        assert "examples:" in text and all(e in text for e in examples)
+        for flags, _ in arguments:
+            assert flags[0] in text or flags[0] in ("spec", "files", "design", "plant", "regulator")
+    args = parser.parse_args(["reproduce", "-o", "x", "--fmi-version", "3", "--xg0", "1,2"])
+    assert (args.out, args.fmi_version, args.xg0, args.backend) == ("x", 3, [1.0, 2.0], "native")
