@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SpecError
+from .validate import check_fields
 
 __all__ = [
     "as_sigma",
@@ -288,10 +289,7 @@ def as_sigma(value, n_modes=None, samples=None, where="sigma", samples_name="sam
     if isinstance(value, str):
         return parse_sigma_text(value, samples, n_modes, samples_name=samples_name)
     if isinstance(value, dict):
-        extra = sorted(set(value) - _DICT_FIELDS)
-        if extra:
-            raise SpecError(f"unknown field{'s' if len(extra) > 1 else ''} {', '.join(map(repr, extra))} in "
-                            f"{where}; allowed: {', '.join(sorted(_DICT_FIELDS))}")
+        check_fields(value, _DICT_FIELDS, where)
         if "samples" in value:
             own = value["samples"]
             if not _is_int(own) or own < 1:
