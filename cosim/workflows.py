@@ -222,18 +222,18 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     spec.stop_time(len(sigma))
     check_samples(len(sigma), result_bytes(1, spec.p, spec.m, copies=4), what="the results")
     spec.initial_state(x0, xg0)  # plant and exosystem states are checked before the synthesis
-    report_phase("checking solvability")
-    report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"))
-    report_phase("synthesizing")
-    design = synthesize(spec, options, report=report)
-    x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
-    report_phase("verifying")
-    verification = verify(spec, design)
-    report_phase("simulating in numpy")
-    reference = simulate_closed_loop(spec, design, sigma, x0, xg0, xr0)
-
-    # everything is built in a staging folder, then swapped in: a failure leaves nothing half-written
+    # the folder is claimed before any work (a second run on it fails at once); everything is built in a staging
+    # folder, then swapped in: a failure leaves nothing half-written
     with OutputFolder(out_dir, OUTPUT_FILES, overwrite) as tmp:
+        report_phase("checking solvability")
+        report = check_solvability(spec, options.lmi("feedback"), options.lmi("observer"))
+        report_phase("synthesizing")
+        design = synthesize(spec, options, report=report)
+        x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
+        report_phase("verifying")
+        verification = verify(spec, design)
+        report_phase("simulating in numpy")
+        reference = simulate_closed_loop(spec, design, sigma, x0, xg0, xr0)
         design.save(tmp["design.json"])
         report_phase("building FMUs")
         _build_fmus(design, spec, tmp, (x0, xg0, xr0), sigma, fmu)

@@ -179,3 +179,22 @@ def test_workflows_take_at_most_ten_parameters_and_fmu_options():
     assert len(inspect.signature(reproduce).parameters) <= 10
     assert len(inspect.signature(export_fmus).parameters) <= 10
     assert FMUOptions() == FMUOptions("native", 2)
+
+
+def test_reproduce_claims_its_folder_before_any_work(tmp_path):
+    """A second run on a folder in use fails at once: before the synthesis, not after it."""
+    from plant_fmu.errors import OutputError
+
+    phases = []
+    out = tmp_path / "out"
+    code = (f"import sys\nfrom plant_fmu.files import OutputFolder\nwith OutputFolder({str(out)!r}, ('x',)) as f:\n"
+            "    print('claimed', flush=True)\n    sys.stdin.readline()\n    f['x'].write_text('x')\n")
+    holder = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "claimed"
+        with pytest.raises(OutputError, match="is in use by another swreg run"):
+            reproduce(out, progress=lambda phase, t: phases.append(phase))
+        assert phases == []
+    finally:
+        holder.communicate("go\n", timeout=60)
+    assert sorted(p.name for p in out.iterdir()) == ["x"]

@@ -243,5 +243,17 @@ def test_available_memory_honours_ulimit_v():
     assert r.returncode == 0, r.stderr
     which, same, left = r.stdout.strip().split("|")
     assert which == "ulimit -v" and same == "True" and 0 < int(left) < 2 * 1024 ** 3
-    limits = memory_limits()
-    assert available_memory() == min(limits.values())
+
+
+
+def test_available_memory_is_the_tightest_limit(monkeypatch):
+    from plant_fmu import signals
+
+    monkeypatch.setattr(signals, "_free_ram", lambda: 8 << 30)
+    monkeypatch.setattr(signals, "_address_space_left", lambda: None)
+    monkeypatch.setattr(signals, "_cgroup_left", lambda: 3 << 30)
+    assert memory_limits() == {"cgroup limit": 3 << 30, "free memory": 8 << 30}
+    assert available_memory() == 3 << 30
+    monkeypatch.setattr(signals, "_cgroup_left", lambda: None)
+    monkeypatch.setattr(signals, "_free_ram", lambda: None)
+    assert memory_limits() == {} and available_memory() is None
