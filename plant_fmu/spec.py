@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .validate import as_matrix, as_vector, check_fields, positive_int, positive_number
+from .validate import as_matrix, as_vector, bounded, check_fields, positive_int, positive_number, where_text
 from .errors import SpecError, SpecTypeError
 from .signals import as_sigma, schedule_to_sigma
 
@@ -290,6 +290,11 @@ def _same_as_first(name, arr, i, ref):
         )
 
 
+def _matrix(value, name, mode, **shape):
+    """:func:`as_matrix` with entries bounded by :data:`~plant_fmu.validate.MAX_ENTRY`."""
+    return bounded(as_matrix(value, name, mode=mode, **shape), where_text(name, mode))
+
+
 def _parse_mode(key, d, i, ref=None):
     """Parse mode ``i``; ``ref`` (mode 1) fixes the sizes, so each matrix is blamed for its own size."""
     _require_mapping(d, f"mode {key}")
@@ -297,23 +302,23 @@ def _parse_mode(key, d, i, ref=None):
     missing = [k for k in ("A", "B", "C", "Ag", "Eg") if k not in d]
     if missing:
         raise SpecError(f"mode {key} is missing matrix {', '.join(missing)}")
-    A = as_matrix(d["A"], "A", mode=i)
+    A = _matrix(d["A"], "A", i)
     _same_as_first("A", A, i, ref)
     n = A.shape[0]
     if A.shape[1] != n:
         raise SpecError(f"matrix A of mode {i} has {A.shape[1]} columns; expected {n} (A must be square)")
-    B = as_matrix(d["B"], "B", mode=i, rows=n)
+    B = _matrix(d["B"], "B", i, rows=n)
     _same_as_first("B", B, i, ref)
-    C = as_matrix(d["C"], "C", mode=i, cols=n)
+    C = _matrix(d["C"], "C", i, cols=n)
     _same_as_first("C", C, i, ref)
-    Ag = as_matrix(d["Ag"], "Ag", mode=i)
+    Ag = _matrix(d["Ag"], "Ag", i)
     _same_as_first("Ag", Ag, i, ref)
     ng = Ag.shape[0]
     if Ag.shape[1] != ng:
         raise SpecError(f"matrix Ag of mode {i} has {Ag.shape[1]} columns; expected {ng} (Ag must be square)")
-    Eg = as_matrix(d["Eg"], "Eg", mode=i, rows=C.shape[0], cols=ng)
+    Eg = _matrix(d["Eg"], "Eg", i, rows=C.shape[0], cols=ng)
     if "D" in d and d["D"] is not None:
-        D = as_matrix(d["D"], "D", mode=i, rows=n, cols=ng)
+        D = _matrix(d["D"], "D", i, rows=n, cols=ng)
     else:
         D = np.zeros((n, ng))
     return Mode(A=A, B=B, C=C, Ag=Ag, Eg=Eg, D=D)

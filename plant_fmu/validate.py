@@ -11,7 +11,23 @@ import numpy as np
 
 from .errors import ParameterTypeError, SpecError, SpecTypeError
 
-__all__ = ["as_matrix", "as_vector", "check_fields", "expect_type", "positive_int", "positive_number", "where_text"]
+__all__ = ["MAX_ENTRY", "as_matrix", "as_vector", "bounded", "check_fields", "expect_type", "positive_int",
+           "positive_number", "where_text"]
+
+
+#: the largest magnitude a matrix entry of a spec or a design may have: beyond it the products of the loop that
+#: synthesis and verification form overflow (a gain of 1e60, or B = 1e300, made them fail on infinities)
+MAX_ENTRY = 1e15
+
+
+def bounded(arr, where, error=SpecError, limit=MAX_ENTRY):
+    """``arr`` (a 2-D array), or ``error`` naming the first entry beyond ``limit`` in magnitude."""
+    big = np.argwhere(np.abs(arr) > limit)
+    if big.size:
+        at = tuple(big[0])
+        raise error(f"{where} has the entry {arr[at]:.3g} at row {at[0] + 1}, column {at[1] + 1}; entries "
+                    f"beyond {limit:.0e} in magnitude are refused (the loop's products would overflow)")
+    return arr
 
 
 def expect_type(value, types, name, takes, optional=False):

@@ -18,19 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_fmu.validate import as_matrix, as_vector, check_fields, positive_number
+from plant_fmu.validate import MAX_ENTRY, as_matrix, as_vector, bounded, check_fields, positive_number, where_text
 from plant_fmu.errors import DesignError, SpecError, SpecTypeError
 from plant_fmu.spec import spec_from_dict
 
-__all__ = ["Design", "load_design", "design_from_dict"]
+__all__ = ["MAX_ENTRY", "Design", "load_design", "design_from_dict"]
 
 FORMAT = "swreg-design"
 FORMAT_VERSION = 1
 _TOP = {"format", "version", "sampling_time_s", "modes", "Pi", "certificates", "spec", "report", "notes"}
 _MODE = {"N", "M", "L", "K", "F_e", "G_e", "F_x", "Gamma"}
-#: the largest magnitude a design entry may have: beyond it the products of the loop that verification forms
-#: overflow (a gain of 1e60 made the JSR search fail on infinities)
-MAX_ENTRY = 1e15
+
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,13 +155,7 @@ def _per_mode(modes_d, key, n_modes, rows, cols, required):
 
 def _bounded(arr, name, mode=None):
     """``arr``, or :class:`DesignError` when an entry exceeds :data:`MAX_ENTRY` in magnitude."""
-    big = np.argwhere(np.abs(arr) > MAX_ENTRY)
-    if big.size:
-        at = tuple(big[0])
-        where = f"matrix {name}" + (f" of mode {mode}" if mode is not None else "")
-        raise DesignError(f"{where} has the entry {arr[at]:.3g} at row {at[0] + 1}, column {at[1] + 1}; entries "
-                          f"beyond {MAX_ENTRY:.0e} in magnitude are refused (the loop's products would overflow)")
-    return arr
+    return bounded(arr, where_text(name, mode), DesignError)
 
 
 def _check_certificates(cert, source):

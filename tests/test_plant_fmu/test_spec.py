@@ -251,3 +251,16 @@ def test_one_home_for_unknown_fields_and_positive_numbers():
     d["modes"]["1"]["X"] = [[1]]
     with pytest.raises(SpecError, match=r"^unknown field 'X' in mode 1; allowed: A, Ag, B, C, D, Eg$"):
         spec_from_dict(d)
+
+
+def test_spec_entries_beyond_the_bound_are_refused():
+    """B = 1e300 loaded, then the loop's products overflowed inside verification (ValueError: infs or NaNs)."""
+    from plant_fmu.validate import MAX_ENTRY
+
+    d = _spec_dict()
+    d["modes"]["2"]["B"][0][1] = 1e300
+    with pytest.raises(SpecError, match=r"^matrix B of mode 2 has the entry 1e\+300 at row 1, column 2; entries "
+                                        r"beyond 1e\+15 in magnitude are refused"):
+        spec_from_dict(d)
+    d["modes"]["2"]["B"][0][1] = -MAX_ENTRY  # the bound itself is accepted
+    assert spec_from_dict(d).mode(2).B[0, 1] == -MAX_ENTRY
