@@ -4,8 +4,9 @@
 
 Each run mutates the built-in spec and its synthesized design 700 times each (1 to 3 values replaced
 by huge, non-finite, wrong-type or empty ones, fields removed or added), loads them with
-``spec_from_dict`` / ``design_from_dict``, verifies every 7th loaded design (depth 4, 1 s), and
-counts the errors that are not a ``SwregError``: the internal errors (exit 3) of the command line.
+``spec_from_dict`` / ``design_from_dict``, synthesizes every 10th loaded spec, verifies every 7th
+loaded design (depth 4, 1 s), and counts the errors that are not a ``SwregError``: the internal
+errors (exit 3) of the command line.
 """
 
 import copy
@@ -55,18 +56,28 @@ def mutate(o):
             pass
     return o
 
-counts = {"spec ok": 0, "spec refused": 0, "design ok": 0, "design refused": 0, "verified": 0}
+counts = {"spec ok": 0, "spec refused": 0, "synthesized": 0, "design ok": 0, "design refused": 0, "verified": 0}
 bad = []
 t0 = time.time()
 for k in range(700):
     m = mutate(S)
     try:
-        spec_from_dict(m)
+        loaded = spec_from_dict(m)
         counts["spec ok"] += 1
     except SwregError:
         counts["spec refused"] += 1
+        continue
     except Exception as e:
         bad.append(("spec", type(e).__name__, str(e)[:100]))
+        continue
+    if counts["spec ok"] % 10 == 0:
+        try:
+            synthesize(loaded)
+            counts["synthesized"] += 1
+        except SwregError:
+            counts["spec refused"] += 1
+        except Exception as e:
+            bad.append(("synthesize", type(e).__name__, str(e)[:100]))
 for k in range(700):
     m = mutate(D)
     try:

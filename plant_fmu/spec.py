@@ -46,6 +46,26 @@ _TOP_FIELDS = {"name", "description", "conventions", "sampling_time_s", "modes",
 _MODE_FIELDS = {"A", "B", "C", "Ag", "Eg", "D"}
 _EXPERIMENT_FIELDS = {"samples", "time_span_s", "sigma", "initial_state"}
 _INITIAL_FIELDS = {"note", "x0", "xg0", "xr0"}
+#: published reference matrices ``{"value": rows}`` that the solvability report compares with its own subspaces
+_COMPARED = ("V_R_star", "V")
+
+
+def _check_numbers(value, where):
+    """Raise :class:`SpecError` at the first number of a JSON tree that is not finite or beyond a float."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _check_numbers(item, f"{where}.{key}")
+    elif isinstance(value, list):
+        for k, item in enumerate(value):
+            _check_numbers(item, f"{where}[{k}]")
+    elif isinstance(value, numbers.Real) and not isinstance(value, bool):
+        try:
+            fits = bool(np.isfinite(float(value)))
+        except OverflowError:
+            fits = False
+        if not fits:  # swreg writes the spec into design files, and reads back finite numbers only
+            raise SpecError(f"{where} is {value if isinstance(value, float) else 'an integer beyond a float'}; "
+                            "the reference data must hold finite numbers")
 
 
 def _require_mapping(value, where):
@@ -416,7 +436,11 @@ def spec_from_dict(d, *, source="spec"):
                 raise SpecError(f"vector {name} has {val.shape[0]} entries; expected {size}")
     published = d.get("published")
     if published is not None:
-        _require_mapping(published, "published")
+        _check_numbers(_require_mapping(published, "published"), "published")
+        for key in _COMPARED:  # the published subspaces the solvability report compares with its own
+            entry = published.get(key)
+            if isinstance(entry, dict) and entry.get("value") is not None:
+                _matrix(entry["value"], f"published.{key}.value", None)
     conventions = d.get("conventions")
     if conventions is not None:
         _require_mapping(conventions, "conventions")

@@ -264,3 +264,17 @@ def test_spec_entries_beyond_the_bound_are_refused():
         spec_from_dict(d)
     d["modes"]["2"]["B"][0][1] = -MAX_ENTRY  # the bound itself is accepted
     assert spec_from_dict(d).mode(2).B[0, 1] == -MAX_ENTRY
+
+
+@pytest.mark.parametrize("key,value,expected", [
+    ("V", None, r"^matrix published.V.value has a non-number entry at row 1, column 2: null$"),
+    ("V", 1e300, r"^matrix published.V.value has the entry 1e\+300 at row 1, column 2; entries beyond 1e\+15"),
+    ("V_R_star", 10 ** 400, r"^published.V_R_star.value\[0\]\[1\] is an integer beyond a float; "),
+    ("P", float("nan"), r"^published.P.value\[0\]\[1\] is nan; the reference data must hold finite numbers$"),
+])
+def test_published_reference_data_is_checked(key, value, expected):
+    """NaN, null or 1e300 in the published subspaces ended in an internal error of the solvability comparison."""
+    d = _spec_dict()
+    d["published"][key]["value"][0][1] = value
+    with pytest.raises((SpecError, SpecTypeError), match=expected):
+        spec_from_dict(d)
