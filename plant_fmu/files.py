@@ -230,7 +230,10 @@ def _make_folders(folder, created):
         missing.append(folder)
         folder = folder.parent
     for folder in reversed(missing):
-        folder.mkdir()
+        try:
+            folder.mkdir()
+        except FileExistsError:  # another run made it meanwhile: not ours to remove (the lock decides)
+            continue
         created.append(folder)
 
 
