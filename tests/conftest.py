@@ -180,6 +180,18 @@ def other_design(other_spec):
 
 
 @pytest.fixture(scope="session")
+def c_compiler():
+    """The C compiler command swreg uses (:func:`plant_fmu.fmi.native.find_compiler`); skips without one."""
+    from plant_fmu import FMUError
+    from plant_fmu.fmi.native import find_compiler
+
+    try:
+        return find_compiler()
+    except FMUError:
+        pytest.skip("needs a C compiler")
+
+
+@pytest.fixture(scope="session")
 def design_file(tmp_path_factory, example_design):
     """The example's design saved as ``design.json`` (read it; do not change it)."""
     return example_design.save(tmp_path_factory.mktemp("design") / "design.json")

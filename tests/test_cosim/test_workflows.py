@@ -3,6 +3,8 @@
 import csv
 import itertools
 import json
+import subprocess
+import sys
 import os
 from pathlib import Path
 
@@ -62,7 +64,7 @@ def test_reproduce_force_keeps_other_files(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "mine.txt").write_text("keep me")
-    res = reproduce(out, force=True, xg0=[2.0, 0.0, 1.0, 0.0], progress=False)
+    res = reproduce(out, overwrite=True, xg0=[2.0, 0.0, 1.0, 0.0], progress=False)
     assert (out / "mine.txt").read_text() == "keep me"
     assert res.deviation < 1e-12
     np.testing.assert_array_equal(res.results.r[0], [2.0, 1.0])  # the initial state given here was used
@@ -147,3 +149,99 @@ def test_summary_has_version_sampling_time_and_sigma(tmp_path, monkeypatch):
     assert summary["sampling_time_s"] == 0.1 and summary["samples"] == 10
     assert summary["sigma"] == {"per_sample": [1] * 5 + [2] * 5}
     assert res.deviation < 1e-12
+
+
+# --- issue 16: output folders, SIGTERM, messages, the API ---------------------------------------------------------
+
+def test_sigterm_during_reproduce_leaves_nothing(tmp_path):
+    """SIGTERM is handled like Ctrl-C: no output folder, no staging folder, one line, exit 143."""
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "reproduce", "-o", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    # wait until the run has claimed its folder and staging began (the state that was left behind before)
+    while not [p for p in tmp_path.iterdir() if p.name.startswith(".swreg-out-")] and proc.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be terminated"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and err.strip() == "swreg: terminated"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_disk_full_while_writing_names_the_target(tmp_path, monkeypatch):
+    import errno
+
+    from cosim.results import Results
+    from plant_fmu.errors import OutputError
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(Results, "_write_csv", full)
+    out = tmp_path / "out"
+    with pytest.raises(OutputError) as info:
+        reproduce(out, sigma="1x5,2x5", progress=False)
+    assert str(info.value) == f"cannot write {out / 'results.csv'}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_api_refusals_say_overwrite_true(tmp_path, example_spec, example_design):
+    from cosim.workflows import export_fmus
+    from plant_fmu.errors import OutputError
+
+    (tmp_path / "plant.fmu").write_text("mine")
+    with pytest.raises(OutputError, match=r"plant.fmu exists already; not overwriting it \(use overwrite=True\)$"):
+        export_fmus(example_design, example_spec, tmp_path)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "x").write_text("")
+    with pytest.raises(OutputError, match=r"not empty; not overwriting it \(use overwrite=True to replace"):
+        reproduce(tmp_path / "o", progress=False)
+
+
+def test_every_error_is_importable_from_each_layer():
+    import cosim
+    import plant_fmu
+    import regulator_fmu
+    from plant_fmu import errors
+
+    classes = [name for name in errors.__all__ if isinstance(getattr(errors, name), type)]
+    assert len(classes) == 12 and all(getattr(plant_fmu, name) is getattr(errors, name) for name in classes)
+    for name in ("DesignError", "NotSolvableError", "SolverError", "LMISizeError", "ConfigError",
+                 "ParameterTypeError"):
+        assert getattr(regulator_fmu, name) is getattr(errors, name)
+    for name in ("SwregError", "FMUError", "SimulationError", "OutputError", "ConfigError", "ParameterTypeError"):
+        assert getattr(cosim, name) is getattr(errors, name)
+
+
+def test_workflows_take_at_most_ten_parameters_and_fmu_options():
+    import inspect
+
+    from cosim.workflows import FMUOptions, export_fmus
+
+    assert len(inspect.signature(reproduce).parameters) <= 10
+    assert len(inspect.signature(export_fmus).parameters) <= 10
+    assert FMUOptions() == FMUOptions("native", 2)
+
+
+def test_reproduce_claims_its_folder_before_any_work(tmp_path):
+    """A second run on a folder in use fails at once: before the synthesis, not after it."""
+    from plant_fmu.errors import OutputError
+
+    phases = []
+    out = tmp_path / "out"
+    code = (f"import sys\nfrom plant_fmu.files import OutputFolder\nwith OutputFolder({str(out)!r}, ('x',)) as f:\n"
+            "    print('claimed', flush=True)\n    sys.stdin.readline()\n    f['x'].write_text('x')\n")
+    holder = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "claimed"
+        with pytest.raises(OutputError, match="is in use by another swreg run"):
+            reproduce(out, progress=lambda phase, t: phases.append(phase))
+        assert phases == []
+    finally:
+        holder.communicate("go\n", timeout=60)
+    assert sorted(p.name for p in out.iterdir()) == ["x"]
