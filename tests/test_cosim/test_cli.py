@@ -89,7 +89,7 @@ def test_verify_rejects_bad_depth(design_file, depth):
 
 
 def test_verify_depth_is_time_bounded(design_file):
-    r = run("verify", design_file, "--depth", "40", "--jsr-seconds", "0")  # stops after the first word
+    r = run("verify", design_file, "--depth", "40", "--jsr-seconds", "0.01")  # words up to 40 need years
     assert r.returncode == 0, r.stderr
     assert "of the requested 40: the time budget ran out" in r.stdout
 
