@@ -6,13 +6,21 @@ The loop plant + exosystem + regulator has the state ``z = [x; xg; xr]``
     z(k+1) = Φ_i z(k),    e(k) = E_i z(k),    E_i = [-C_i, Eg_i, 0],
 
 with ``u = L_i xr + K_i e`` substituted (see :meth:`ClosedLoop.from_design`).
-At each sample every run is advanced by one matrix product with
-``[Φ_i^T | E_i^T]`` (``d x (d + p)``) of the most frequent mode ``i``, which
-gives ``z(k+1)`` and ``e(k)`` together; the runs in the other modes are
-gathered, advanced with their own mode's matrix and written over their rows.  Runs never mix: a run's numbers depend only
-on its own initial state and modes, and on the group it shares a product with
-(which is fixed by the batch a caller passes in; :mod:`cosim.campaign` keeps
-batches fixed by run index so results do not depend on chunking).
+At each sample the runs of each mode ``i`` are gathered in run order and
+advanced by one matrix product with ``[Φ_i^T | E_i^T]`` (``d x (d + p)``),
+which gives ``z(k+1)`` and ``e(k)`` together, and written back over their rows.
+
+Determinism.  A run's numbers must not depend on the batch it is simulated
+in (the campaign's last block is shorter than the others, and a shorter
+campaign must give the same runs as a longer one with the same seed).  BLAS
+does not promise that: OpenBLAS computes the last row of a product with an
+odd number of rows by a different kernel, so a run's last bits changed with
+the batch's size.  Here every product is a stack of calls of exactly
+``PRODUCT_ROWS`` rows (the last tile of a group padded), each from a buffer
+aligned to 64 bytes, so a run is always computed by the same call shape at
+the same position: its rank among the runs of its mode, which depends only
+on the runs before it.  What is left to BLAS is only that one call of fixed
+shape computes each row by the same operations whatever the other rows hold.
 
 :func:`run_batch` is the only numpy engine for many runs; it computes the
 campaign metrics on the fly and, through ``observe``, lets a caller see
@@ -35,6 +43,23 @@ ENV_EMIN, ENV_EMAX = -60, 40
 ENVELOPE_BINS = (ENV_EMAX - ENV_EMIN) << ENV_MANTISSA_BITS
 _ENV_SHIFT = 52 - ENV_MANTISSA_BITS
 _ENV_OFFSET = (1023 + ENV_EMIN) << ENV_MANTISSA_BITS
+PRODUCT_ROWS = 16  # rows of every matrix product call (see Determinism above); 16 beat 32 and 64 here
+
+
+def _aligned_zeros(rows, cols):
+    """Zeros ``(rows, cols)``, C order, the data starting on a 64-byte boundary (as every buffer of a batch)."""
+    raw = np.zeros(rows * cols + 8)
+    skip = (-raw.ctypes.data % 64) // 8
+    return raw[skip:skip + rows * cols].reshape(rows, cols)
+
+
+def _tiled_matmul(src, Wi, out, rows):
+    """``out[:rows] = src[:rows, :d] @ Wi`` as ``rows / PRODUCT_ROWS`` matrix products of ``PRODUCT_ROWS`` rows each."""
+    q, d = src.shape[1], Wi.shape[0]
+    if rows == PRODUCT_ROWS:  # the same single product, without the stacked call's overhead
+        np.matmul(src[:rows, :d], Wi, out=out[:rows])
+        return
+    np.matmul(src[:rows].reshape(-1, PRODUCT_ROWS, q)[:, :, :d], Wi, out=out[:rows].reshape(-1, PRODUCT_ROWS, q))
 
 
 def envelope_bin_edges():
@@ -209,9 +234,10 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
     # two (B, d + p) buffers [z(k+1) | e(k)], used in turn; rows are gathered from the whole contiguous
     # previous buffer (gathering from the strided z part, or Z[ix], allocates a large temporary each time, and
     # under allocator settings such as Dask's MALLOC_TRIM_THRESHOLD_ every one costs page faults)
-    bufs = (np.empty((B, d + p)), np.empty((B, d + p)))
-    bufs[1][:, :d] = z0
-    gathered, product = np.empty((B, d + p)), np.empty((B, d + p))
+    Bp = -(-B // PRODUCT_ROWS) * PRODUCT_ROWS
+    bufs = (_aligned_zeros(Bp, d + p), _aligned_zeros(Bp, d + p))
+    bufs[1][:B, :d] = z0
+    gathered, product = _aligned_zeros(Bp, d + p), _aligned_zeros(Bp, d + p)
     peak = np.zeros((p, B))  # per output in rows: column-wise ops on (B, p) views are slow for small p
     peak_all = np.full(B, -1.0)
     peak_k = np.zeros(B, dtype=np.int64)
@@ -231,25 +257,25 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
     for k in range(K):
         s = column(k)
         S, prev = bufs[k & 1], bufs[(k + 1) & 1]
-        Z = prev[:, :d]
+        Z = prev[:B, :d]
         if k:
             np.einsum("ij,ij->i", Z[:, :n], Z[:, :n], out=x2)
             np.maximum(x2_peak, x2, out=x2_peak)
-        # the most frequent mode advances every run in one product; the runs of the other modes are
-        # gathered, advanced and written over their rows (fewer calls and copies than one group per mode)
+        # each mode's runs are gathered in run order, advanced in tiles of PRODUCT_ROWS rows and written back
+        # (or advanced in place when every run is in that mode: the same tiles, the same positions)
         for i in range(N):
             np.equal(s, i + 1, out=masks[i])
             counts[i] = np.count_nonzero(masks[i])
-        big = int(np.argmax(counts))
-        np.matmul(Z, W[big], out=S)
         for i in range(N):
             cnt = int(counts[i])
-            if i != big and cnt:
+            if cnt == B:
+                _tiled_matmul(prev, W[i], S, Bp)
+            elif cnt:
                 ix = np.flatnonzero(masks[i])
                 np.take(prev, ix, axis=0, out=gathered[:cnt], mode="clip")  # "raise" would buffer the copy
-                np.matmul(gathered[:cnt, :d], W[i], out=product[:cnt])
+                _tiled_matmul(gathered, W[i], product, -(-cnt // PRODUCT_ROWS) * PRODUCT_ROWS)
                 S[ix] = product[:cnt]
-        e = S[:, d:]
+        e = S[:B, d:]
         if observe is not None:
             observe(k, e)
         for j in range(p):

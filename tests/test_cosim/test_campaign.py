@@ -360,3 +360,21 @@ def test_block_streams_are_children_of_one_seed_sequence(example_spec, example_d
     children = np.random.SeedSequence(42).spawn(10)
     for b in (0, 3, 9):
         assert job.block_rng(b).random() == np.random.default_rng(children[b]).random()
+
+
+@pytest.mark.parametrize("signal", ["iid", "markov:0.3"])
+def test_batch_runs_do_not_depend_on_the_batch_size(signal, example_spec, example_design):
+    """A run's numbers are bit-identical in any batch that holds the same runs before it (the last block of a
+    campaign is shorter; OpenBLAS computes the last row of an odd-sized product by another kernel)."""
+    loop = ClosedLoop.from_design(example_spec, example_design)
+    rng = np.random.default_rng(5)
+    B, K = 64, 30
+    z0 = rng.uniform(-1, 1, (B, loop.d))
+    src = parse_signal(signal).source(rng, B, loop.n_modes)
+    sigma = np.stack([src(k) for k in range(K)], axis=1)
+    full, m_full = simulate_batch(loop, z0, sigma)
+    for size in (1, 7, 33, 43, 44, 63):
+        part, m = simulate_batch(loop, z0[:size], sigma[:size])
+        assert np.array_equal(part, full[:size]), size
+        for name in ("peak_abs_error", "final_abs_error", "x_norm_peak", "peak_sample"):
+            assert np.array_equal(getattr(m, name), getattr(m_full, name)[:size]), (size, name)
