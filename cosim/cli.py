@@ -170,60 +170,13 @@ def _command(sub, name, help, examples):
                           epilog="examples:\n" + "\n".join(f"  {e}" for e in examples), formatter_class=_Formatter)
 
 
-# --- swreg campaign (issue 9): parser block and command, kept together -------------------------------------------
+# --- swreg campaign: its options and command live in cosim/campaign/command.py ---------------------------------
 def _add_campaign_parser(sub):
-    p = _command(sub, "campaign", "robustness campaign: many random switching scenarios, batched (Dask optional)",
-                 ["swreg campaign design.json --runs 100000 --samples 100 -o campaign-out",
-                  "swreg campaign design.json --runs 1000000 --samples 100 --signal dwell:5 --workers 2 -o c2",
-                  "swreg campaign my_system.json design.json --runs 1000 --samples 400 --signal markov:0.1 "
-                  "--x0-scale 0.5 -o c3"])
-    p.add_argument("files", nargs="+", metavar="[SPEC] DESIGN",
-                   help="optional spec file, then the design file (spec default: the one inside the design, "
-                        "else the built-in example)")
-    p.add_argument("--runs", type=int, required=True, metavar="R", help="number of scenarios")
-    p.add_argument("--samples", type=int, required=True, metavar="K", help="samples per scenario")
-    p.add_argument("--signal", default="iid", metavar="iid|dwell:D|markov:P|witness",
-                   help="switching-signal family (default iid; see the README)")
-    p.add_argument("--x0-scale", type=float, default=1.0, metavar="S",
-                   help="initial states uniform in nominal ± S, every component (default 1; 0: fixed)")
-    _add_state_options(p, regulator=True)
-    p.add_argument("--tol", type=float, default=1e-3, help="settling tolerance on max_j |e_j| (default 1e-3)")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="root seed (default 0)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None, metavar="N", help="start a Dask LocalCluster of N workers")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use an existing Dask scheduler")
-    p.add_argument("--chunk-runs", type=int, default=None, metavar="R", help="runs per task (does not change results)")
-    p.add_argument("--worst", type=int, default=3, metavar="K", help="worst runs to report and replay (default 3)")
-    p.add_argument("--no-replay", action="store_true", help="do not co-simulate the worst runs with the FMUs")
-    p.add_argument("--search", type=int, default=20, metavar="ITER",
-                   help="moves of the worst-case search (default 20; 0: no search)")
-    p.add_argument("-o", "--out", default="campaign-out", metavar="DIR", help="output folder (default campaign-out)")
-    p.add_argument("--force", action="store_true", help="replace the campaign files in an existing folder")
-    p.set_defaults(func=cmd_campaign)
+    from cosim.campaign import command
 
-
-def cmd_campaign(args, out):
-    from cosim.campaign import run_campaign
-
-    if len(args.files) not in (1, 2):
-        raise _swreg_error("campaign takes [SPEC] DESIGN.json")
-    spec, design = _load_verify_inputs(args.files)
-    bar = None
-    if sys.stderr.isatty():
-        def bar(done, total):
-            pct = int(100 * done / total)
-            sys.stderr.write(f"\rcampaign [{'#' * (pct // 4):<25}] {pct:3d}% ({done}/{total} runs)"
-                             + ("\n" if done == total else ""))
-            sys.stderr.flush()
-    result = run_campaign(spec, design, args.runs, args.samples, signal=args.signal, seed=args.seed,
-                          x0_scale=args.x0_scale, x0=args.x0, xg0=args.xg0, xr0=args.xr0, tol=args.tol,
-                          worst=args.worst, replay=not args.no_replay, search_iterations=args.search,
-                          workers=args.workers, scheduler=args.scheduler, chunk_runs=args.chunk_runs,
-                          out=args.out, force=args.force, progress=bar)
-    print(result.text(), file=out)
-    print(f"results in {args.out}/ (campaign.json, runs.parquet, envelope.png)", file=out)
-    return EXIT_OK
-# --- end of swreg campaign ------------------------------------------------------------------------------------------
+    p = _command(sub, "campaign", command.HELP, command.EXAMPLES)
+    command.add_arguments(p, lambda q: _add_state_options(q, regulator=True))
+    p.set_defaults(func=lambda args, out: command.run(args, out, _load_verify_inputs))
 
 
 def build_parser():

@@ -144,13 +144,13 @@ def test_bit_identical_for_any_chunking_and_workers(example_spec, example_design
     _same(base, run_campaign(example_spec, example_design, chunk_runs=128, workers=2, processes=False, **kw))
     _same(base, run_campaign(example_spec, example_design, chunk_runs=64, workers=1, processes=True, **kw))
     # the worst runs' modes are the same whether kept during the run or regenerated from the block's seed
-    import cosim.campaign as campaign
+    import cosim.campaign.execute as execute
 
-    saved, campaign.RECORD_SIGMA_BYTES = campaign.RECORD_SIGMA_BYTES, 0
+    saved, execute.RECORD_SIGMA_BYTES = execute.RECORD_SIGMA_BYTES, 0
     try:
         _same(base, run_campaign(example_spec, example_design, **kw))
     finally:
-        campaign.RECORD_SIGMA_BYTES = saved
+        execute.RECORD_SIGMA_BYTES = saved
     # the runs are those of a longer campaign with the same seed (a run depends only on the seed and its index)
     longer = run_campaign(example_spec, example_design, **{**kw, "runs": 400})
     for k in base.columns:
@@ -160,7 +160,8 @@ def test_bit_identical_for_any_chunking_and_workers(example_spec, example_design
 def test_worst_runs_are_what_they_say(example_spec, example_design):
     from cosim.campaign import run_campaign
 
-    res = run_campaign(example_spec, example_design, 700, 50, signal="dwell:3", seed=3, block_runs=256, worst=4,
+    res = run_campaign(example_spec, example_design, runs=700, samples=50, signal="dwell:3", seed=3, block_runs=256,
+                       worst=4,
                        replay=False, search_iterations=0)
     peaks = res.columns["peak_abs_error"]
     order = np.lexsort((np.arange(peaks.size), -peaks))[:4]
@@ -260,7 +261,7 @@ def test_cli_campaign_outputs_and_simulate_replay(tmp_path, design_file, capsys)
 
 
 def test_cli_bad_input_is_one_line_before_any_work(tmp_path, design_file, example_path, capsys, monkeypatch):
-    import cosim.campaign as campaign
+    import cosim.campaign.execute as execute
     from cosim.cli import main
 
     other = json.loads(example_path.read_text())
@@ -268,7 +269,7 @@ def test_cli_bad_input_is_one_line_before_any_work(tmp_path, design_file, exampl
     other["modes"]["1"]["A"][0][0] += 0.5
     other_path = tmp_path / "other.json"
     other_path.write_text(json.dumps(other))
-    monkeypatch.setattr(campaign, "SCHEDULER_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(execute, "SCHEDULER_TIMEOUT_S", 1.0)
     out = tmp_path / "never"
     cases = [
         (["--runs", "0", "--samples", "10"], "runs must be a positive"),
@@ -295,7 +296,8 @@ def test_cli_bad_input_is_one_line_before_any_work(tmp_path, design_file, exampl
 
 
 def test_interruption_leaves_no_output(tmp_path, example_spec, example_design, monkeypatch):
-    import cosim.campaign as campaign
+    import cosim.campaign.output as output
+    from cosim.campaign import run_campaign
 
     out = tmp_path / "camp"
 
@@ -303,16 +305,16 @@ def test_interruption_leaves_no_output(tmp_path, example_spec, example_design, m
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        campaign.run_campaign(example_spec, example_design, 500, 20, block_runs=100, chunk_runs=100, out=out,
+        run_campaign(example_spec, example_design, runs=500, samples=20, block_runs=100, chunk_runs=100, out=out,
                               progress=stop, replay=False)
     assert not out.exists()
 
     def broken(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(campaign, "_write_parquet", broken)
+    monkeypatch.setattr(output, "_write_parquet", broken)
     with pytest.raises(KeyboardInterrupt):
-        campaign.run_campaign(example_spec, example_design, 50, 20, out=out, replay=False, search_iterations=0)
+        run_campaign(example_spec, example_design, runs=50, samples=20, out=out, replay=False, search_iterations=0)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []  # no staging folder left behind
 
@@ -328,7 +330,7 @@ def test_interruption_stops_dask_workers(example_spec, example_design):
 
     before = threading.active_count()
     with pytest.raises(KeyboardInterrupt):
-        run_campaign(example_spec, example_design, 400, 20, block_runs=50, chunk_runs=50, workers=2,
+        run_campaign(example_spec, example_design, runs=400, samples=20, block_runs=50, chunk_runs=50, workers=2,
                      processes=False, progress=stop, replay=False)
     # the cluster's worker threads are gone once it is closed
     for _ in range(50):
@@ -343,7 +345,7 @@ def test_interruption_stops_dask_workers(example_spec, example_design):
 def test_in_process_campaign_does_not_import_dask(design_file):
     code = ("import sys; from cosim.campaign import run_campaign; from regulator_fmu import load_design; "
             "from plant_fmu import default_spec; "
-            f"run_campaign(default_spec(), load_design({str(design_file)!r}), 100, 10, replay=False); "
+            f"run_campaign(default_spec(), load_design({str(design_file)!r}), runs=100, samples=10, replay=False); "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]; "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
@@ -351,11 +353,11 @@ def test_in_process_campaign_does_not_import_dask(design_file):
 
 
 def test_block_streams_are_children_of_one_seed_sequence(example_spec, example_design):
-    import cosim.campaign as campaign
+    from cosim.campaign.execute import Job
 
     loop = ClosedLoop.from_design(example_spec, example_design)
     box = InitialStateBox(center=np.zeros(loop.d), scale=np.ones(loop.d))
-    job = campaign._Job(loop=loop, signal=parse_signal("iid"), init=box, seed=42, runs=10_000, samples=5, tol=0.0,
+    job = Job(loop=loop, signal=parse_signal("iid"), init=box, seed=42, runs=10_000, samples=5, tol=0.0,
                         block_runs=1000, keep_worst=1, envelope_window=1)
     children = np.random.SeedSequence(42).spawn(10)
     for b in (0, 3, 9):
