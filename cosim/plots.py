@@ -2,7 +2,8 @@
 
 import numpy as np
 
-__all__ = ["MAX_LABELLED_SWITCHES", "error_figure", "plot_envelope", "plot_error", "switching_instants"]
+__all__ = ["MAX_LABELLED_SWITCHES", "envelope_figure", "error_figure", "plot_envelope", "plot_error",
+           "switching_instants"]
 
 # beyond this many switches the instants are not labelled one by one (the σ strip shows them)
 MAX_LABELLED_SWITCHES = 12
@@ -90,11 +91,8 @@ def plot_error(results, path, title="Regulated error e = r - y", overwrite=False
     return atomic_write(path, lambda tmp: _draw(results, tmp, title), force=overwrite, suffix=".png")
 
 
-def plot_envelope(campaign, path, sampling_time):
-    """Percentile bands of ``max_j |e_j|`` over time, the worst run drawn over them, and its σ strip; save as PNG.
-
-    ``campaign`` is a :class:`cosim.campaign.CampaignResult`.
-    """
+def envelope_figure(campaign, sampling_time):
+    """The figure of :func:`plot_envelope` (bands, worst run, the worst-case search's peak; σ strip); close it."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -105,32 +103,59 @@ def plot_envelope(campaign, path, sampling_time):
     bands = {q: np.asarray(v) for q, v in env["bands"].items()}
     fig, (ax, axs) = plt.subplots(2, 1, figsize=(8, 6), dpi=120, sharex=True, gridspec_kw={"height_ratios": [5, 1]})
     try:
-        floor = 1e-18
-        pairs = [("50", "90", "0.55"), ("90", "99", "0.7"), ("99", "99.9", "0.82"), ("99.9", "100", "0.92")]
-        for lo, hi, shade in reversed(pairs):
-            ax.fill_between(t, np.maximum(bands[lo], floor), np.maximum(bands[hi], floor), step="post",
-                            color=shade, label=f"p{lo}–{'max' if hi == '100' else 'p' + hi}", linewidth=0)
-        ax.step(t, np.maximum(bands["50"], floor), where="post", color="0.3", linewidth=1.0, label="median")
-        worst = campaign.worst_runs[0] if campaign.worst_runs else None
-        if worst is not None:
-            tr = np.abs(campaign.worst_error_traces[0]).max(axis=1)
-            tk = np.arange(tr.shape[0]) * sampling_time
-            ax.step(tk, np.where(tr > 0, tr, np.nan), where="post", color="tab:red", linewidth=1.4,
-                    label=f"worst run {worst['run']} (peak {worst['peak_abs_error']:.3g})")
-            sg = np.asarray(worst["sigma"])
-            axs.step(tk, sg, where="post", color="tab:red", linewidth=1.2)
-            axs.set_yticks(sorted(set(sg.tolist())))
-        ax.set_yscale("log")
-        ax.set_ylabel("max_j |e_j(t)|")
-        c = campaign.config
-        ax.set_title(f"{c['spec']}: {c['runs']} runs, signal {c['signal']['text']}, seed {c['seed']}"
-                     + (f" (window {env['window']} samples)" if env["window"] > 1 else ""))
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
-        axs.set_ylabel("σ (worst)")
-        axs.set_xlabel("time t [s]")
-        axs.grid(True, alpha=0.3)
-        fig.tight_layout()
+        _draw_envelope(campaign, sampling_time, ax, axs, t, bands)
+    except BaseException:
+        plt.close(fig)
+        raise
+    fig.tight_layout()
+    return fig
+
+
+def _draw_envelope(campaign, sampling_time, ax, axs, t, bands):
+    env = campaign.envelope
+    floor = 1e-18
+    pairs = [("50", "90", "0.55"), ("90", "99", "0.7"), ("99", "99.9", "0.82"), ("99.9", "100", "0.92")]
+    for lo, hi, shade in reversed(pairs):
+        ax.fill_between(t, np.maximum(bands[lo], floor), np.maximum(bands[hi], floor), step="post",
+                        color=shade, label=f"p{lo}–{'max' if hi == '100' else 'p' + hi}", linewidth=0)
+    ax.step(t, np.maximum(bands["50"], floor), where="post", color="0.3", linewidth=1.0, label="median")
+    worst = campaign.worst_runs[0] if campaign.worst_runs else None
+    if worst is not None:
+        tr = np.abs(campaign.worst_error_traces[0]).max(axis=1)
+        tk = np.arange(tr.shape[0]) * sampling_time
+        ax.step(tk, np.where(tr > 0, tr, np.nan), where="post", color="tab:red", linewidth=1.4,
+                label=f"worst run {worst['run']} (peak {worst['peak_abs_error']:.3g})")
+        sg = np.asarray(worst["sigma"])
+        axs.step(tk, sg, where="post", color="tab:red", linewidth=1.2)
+        axs.set_yticks(sorted(set(sg.tolist())))
+    wc = campaign.worst_case
+    if wc:
+        ax.plot([wc["peak_sample"] * sampling_time], [wc["peak_abs_error"]], marker="v", color="black",
+                linestyle="none", markersize=7, label=f"worst-case search peak {wc['peak_abs_error']:.3g}")
+        ax.axhline(wc["peak_abs_error"], color="black", linewidth=0.8, linestyle=":")
+    ax.set_yscale("log")
+    ax.set_ylabel("max_j |e_j(t)|")
+    c = campaign.config
+    ax.set_title(f"{c['spec']}: {c['runs']} runs, signal {c['signal']['text']}, seed {c['seed']}"
+                 + (f" (window {env['window']} samples)" if env["window"] > 1 else ""))
+    for a in (ax, axs):
+        a.grid(True, which="major", alpha=0.3)
+        a.grid(False, which="minor")
+    ax.legend(loc="upper right", fontsize=8)
+    axs.set_ylabel("σ (worst)")
+    axs.set_xlabel("time t [s]")
+
+
+def plot_envelope(campaign, path, sampling_time):
+    """Percentile bands of ``max_j |e_j|`` over time, the worst run drawn over them, the worst-case search's peak,
+    and the worst run's σ strip; save as PNG.
+
+    ``campaign`` is a :class:`cosim.campaign.CampaignResult`.
+    """
+    import matplotlib.pyplot as plt
+
+    fig = envelope_figure(campaign, sampling_time)
+    try:
         path = str(path)
         fig.savefig(path)
     finally:

@@ -61,6 +61,10 @@ def run(args, out, load):
                          search_seconds=args.search_seconds, workers=args.workers, scheduler=args.scheduler,
                          chunk_runs=args.chunk_runs, out=args.out, force=args.force)
     spec, design = load(args.files)
+    if cfg.workers is not None or cfg.scheduler is not None:
+        from cosim.campaign.execute import silence_distributed
+
+        silence_distributed()  # for the rest of the process: one line on failure, never a page of Dask's logs
     result = run_campaign(spec, design, cfg, progress=_bar if sys.stderr.isatty() else None)
     print(result.text(), file=out)
     print(f"results in {args.out}/ (campaign.json, runs.parquet, envelope.png)", file=out)

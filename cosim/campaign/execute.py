@@ -178,21 +178,31 @@ def _is_main_guard(stmt):
         any(isinstance(s, ast.Constant) and s.value == "__main__" for s in sides)
 
 
+def silence_distributed():
+    """Raise Dask's loggers above CRITICAL (unless ``SWREG_DEBUG=1``); returns ``[(logger, old level), ...]``.
+
+    The command line calls it for good: a client being closed after its scheduler went away logs its
+    reconnection's cancellation from its own thread, after the campaign has returned.
+    """
+    if debug_enabled():
+        return []
+    import distributed  # noqa: F401 - its loggers exist (with its configured levels) once it is imported
+
+    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    saved = [(lg, lg.level) for lg in map(logging.getLogger, names)]
+    for lg, _ in saved:
+        lg.setLevel(logging.CRITICAL + 1)
+    return saved
+
+
 @contextlib.contextmanager
 def quiet_distributed():
     """Keep Dask's loggers quiet (their failures reach the caller as exceptions); ``SWREG_DEBUG=1`` leaves them be."""
-    if debug_enabled():
-        yield
-        return
-    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
-    loggers = [logging.getLogger(n) for n in names]
-    saved = [lg.level for lg in loggers]
-    for lg in loggers:
-        lg.setLevel(logging.CRITICAL + 1)
+    saved = silence_distributed()
     try:
         yield
     finally:
-        for lg, level in zip(loggers, saved):
+        for lg, level in saved:
             lg.setLevel(level)
 
 

@@ -1,5 +1,6 @@
 """The campaign itself: :func:`run_campaign` checks everything, runs the blocks, and gathers what they found."""
 
+import contextlib
 import hashlib
 import json
 import time
@@ -10,7 +11,7 @@ from plant_fmu.errors import DesignError, SimulationError
 from plant_fmu.signals import available_memory, check_samples, result_bytes
 
 from cosim.campaign.config import CampaignConfig
-from cosim.campaign.execute import Job, connect, execute, plan_chunks, top_runs
+from cosim.campaign.execute import Job, connect, execute, plan_chunks, quiet_distributed, top_runs
 from cosim.campaign.scenarios import InitialStateBox, SignalFamily, witness_words
 from cosim.campaign.summary import (CampaignResult, bytes_per_run, envelope_percentiles, grid_time, metric_columns,
                                     summarize)
@@ -120,14 +121,15 @@ def run_campaign(spec, design, config=None, *, client=None, progress=None, **opt
         from cosim.campaign.output import campaign_targets
 
         campaign_targets(cfg.out, cfg.force)  # fail before any work
-    own = client is None and cfg.scheduler is not None
-    if own:
-        client = connect(cfg.scheduler)
-    try:
+    if client is not None or cfg.scheduler is None:
         return _run(spec, design, cfg, loop, box, client, progress)
-    finally:
-        if own:
-            client.close()
+    with quiet_distributed():  # the client's own reconnection attempts log tracebacks when the scheduler goes away
+        client = connect(cfg.scheduler)
+        try:
+            return _run(spec, design, cfg, loop, box, client, progress)
+        finally:
+            with contextlib.suppress(Exception):
+                client.close()
 
 
 def _run(spec, design, cfg, loop, box, client, progress):

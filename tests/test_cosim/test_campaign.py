@@ -380,3 +380,245 @@ def test_batch_runs_do_not_depend_on_the_batch_size(signal, example_spec, exampl
         assert np.array_equal(part, full[:size]), size
         for name in ("peak_abs_error", "final_abs_error", "x_norm_peak", "peak_sample"):
             assert np.array_equal(getattr(m, name), getattr(m_full, name)[:size]), (size, name)
+
+
+# --- issue 16: bounded, fail-fast campaigns ---------------------------------------------------------------------
+
+def _never_compute(monkeypatch):
+    import cosim.campaign.execute as execute
+
+    def computed(*args, **kwargs):
+        raise AssertionError("the campaign computed before refusing")
+
+    monkeypatch.setattr(execute, "run_chunk", computed)
+
+
+def test_unwritable_out_fails_before_any_computation(tmp_path, design_file, capsys, monkeypatch):
+    from cosim.cli import main
+
+    _never_compute(monkeypatch)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    assert main(["campaign", str(design_file), "--runs", "10", "--samples", "10", "-o", str(blocker / "camp")]) == 2
+    err = capsys.readouterr().err
+    assert "not a folder" in err and err.count("\n") == 1, err
+
+
+def test_options_refused_in_one_line(tmp_path, design_file, capsys, monkeypatch):
+    from cosim.campaign.config import CampaignConfig, usable_cpus
+    from cosim.cli import main
+
+    _never_compute(monkeypatch)
+    for bad, msg in (({"workers": 2.7}, "workers must be a positive whole number"),
+                     ({"workers": True}, "workers must be"),
+                     ({"workers": usable_cpus() + 1}, f"more than the {usable_cpus()} CPU"),
+                     ({"search_iterations": -1}, "search_iterations must be a whole number >= 0"),
+                     ({"search_seconds": float("nan")}, "search_seconds must be a finite number > 0"),
+                     ({"out": ""}, "out must name a folder"),
+                     ({"scheduler": "not an address"}, "is not a Dask scheduler address"),
+                     ({"workers": 1, "scheduler": "tcp://127.0.0.1:1"}, "at most one of")):
+        with pytest.raises(SimulationError, match=msg):
+            CampaignConfig(runs=10, samples=10, **bad)
+    with pytest.raises(SimulationError, match="unknown campaign option"):
+        CampaignConfig.from_options({"runs": 1, "samples": 1, "sample": 3})
+    out = tmp_path / "never"
+    for extra, msg in ((["--search", "-1"], "search_iterations must be"),
+                       (["--workers", str(usable_cpus() + 1)], "CPU(s) this process may use"),
+                       (["--scheduler", "not an address"], "not a Dask scheduler address")):
+        assert main(["campaign", str(design_file), "--runs", "10", "--samples", "10", *extra, "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_samples_are_sized_against_memory(example_spec, example_design, monkeypatch):
+    from cosim.campaign import run_campaign
+
+    _never_compute(monkeypatch)
+    with pytest.raises(SimulationError, match=r"1000000000 samples need about .* for the campaign's worst runs"):
+        run_campaign(example_spec, example_design, runs=10, samples=10 ** 9)
+
+
+def test_worst_case_search_stays_in_the_signal_family(example_spec, example_design):
+    from cosim.campaign.worst_case import family_support, search_worst_case
+
+    loop = ClosedLoop.from_design(example_spec, example_design)
+    box = InitialStateBox(center=loop.stack(*example_spec.initial_state(nr=example_design.nr)),
+                          scale=np.full(loop.d, 0.5))
+    K = 60
+    starts = [np.full(K, 1), np.full(K, 2), np.resize(np.repeat([1, 2], 5), K)]
+    for text in ("dwell:5", "markov:1"):
+        family = parse_signal(text)
+        wc = search_worst_case(loop, K, box, starts + [np.resize([1, 2], K)], iterations=4, family=family)
+        assert family_support(family, 2, K).admits(wc.sigma), text
+        runs = np.diff(np.r_[0, np.flatnonzero(np.diff(wc.sigma)) + 1, K])
+        if text == "dwell:5":
+            assert np.all(runs[:-1] >= 5) and wc.scope.startswith("within dwell:5")
+        else:
+            assert np.all(runs == 1)
+        ref = simulate_closed_loop(example_spec, example_design, wc.sigma, wc.x0, wc.xg0, wc.xr0)
+        assert abs(np.abs(ref.e).max() - wc.peak_abs_error) <= TOL * max(1.0, wc.peak_abs_error)
+    # a finite family is searched exhaustively: no signal of it beats the result
+    family = SignalFamily("witness", words=((1, 2, 2), (1,)))
+    wc = search_worst_case(loop, K, box, starts, family=family)
+    assert wc.stopped_by == "exhaustive" and wc.scope == "exhaustive over the 4 signal(s) of witness"
+    from cosim.campaign.worst_case import evaluate_signals
+
+    every = family_support(family, 2, K).signals
+    assert wc.peak_abs_error >= evaluate_signals(loop, box, every)[0].max() * (1 - 1e-12)
+
+
+def test_worst_case_search_stops_at_its_time_budget(example_spec, example_design):
+    from cosim.campaign.worst_case import search_worst_case
+
+    loop = ClosedLoop.from_design(example_spec, example_design)
+    box = InitialStateBox(center=np.zeros(loop.d), scale=np.ones(loop.d))
+    ticks = iter(range(10 ** 9))
+
+    def clock():  # one "second" per look at the clock: the budget runs out during the first moves
+        return float(next(ticks))
+
+    K = 80
+    wc = search_worst_case(loop, K, box, [np.full(K, 1), np.full(K, 2)], iterations=50, seconds=5, clock=clock)
+    assert wc.stopped_by == "time budget of 5 s" and wc.iterations < 50
+    assert "stopped: time budget of 5 s" in wc.text()
+    free = search_worst_case(loop, K, box, [np.full(K, 1), np.full(K, 2)], iterations=50)
+    assert free.stopped_by in ("local optimum", "iterations") and free.peak_abs_error >= wc.peak_abs_error
+
+
+def test_campaign_json_times_on_the_grid_and_folder_mode(tmp_path, example_spec, example_design):
+    import os
+
+    from cosim.campaign import run_campaign
+
+    out = tmp_path / "camp"
+    res = run_campaign(example_spec, example_design, runs=50, samples=30, seed=2, replay=False, search_iterations=2,
+                       signal="dwell:3", out=out)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # as export's folders, not 0700
+    text = (out / "campaign.json").read_text()
+    doc = json.loads(text)
+    times = doc["envelope"]["time_s"]
+    assert times[3] == 0.3 and "0000000000" not in json.dumps(times)
+    assert all(t == float(f"{t:.15g}") for t in times)
+    assert doc["worst_case_search"]["scope"].startswith("within dwell:3")
+    assert doc["worst_case_search"]["stopped_by"] in ("local optimum", "iterations")
+    assert "worst-case search within dwell:3" in res.text() and "stopped:" in res.text()
+    w = doc["worst_runs"][0]
+    assert w["peak_time_s"] == float(f"{w['peak_sample'] * 0.1:.15g}")
+
+
+def test_envelope_figure_shows_the_search_peak_without_minor_grid(example_spec, example_design):
+    import matplotlib.pyplot as plt
+
+    from cosim.campaign import run_campaign
+    from cosim.plots import envelope_figure
+
+    res = run_campaign(example_spec, example_design, runs=40, samples=30, replay=False, search_iterations=2)
+    fig = envelope_figure(res, example_spec.sampling_time)
+    try:
+        ax = fig.axes[0]
+        labels = ax.get_legend_handles_labels()[1]
+        assert any(lb.startswith("worst-case search peak") for lb in labels), labels
+        for a in fig.axes:
+            for axis in (a.xaxis, a.yaxis):
+                assert not any(t.gridline.get_visible() for t in axis.get_minor_ticks())
+    finally:
+        plt.close(fig)
+
+
+def test_scheduler_that_never_answers_fails_in_the_stated_time(design_file, capsys, monkeypatch):
+    pytest.importorskip("dask.distributed")
+    import socket
+    import time
+
+    import cosim.campaign.execute as execute
+    from cosim.cli import main
+
+    monkeypatch.setattr(execute, "SCHEDULER_TIMEOUT_S", 1.0)
+    with socket.socket() as silent:  # the kernel accepts connections on a listening socket; nothing answers
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(4)
+        port = silent.getsockname()[1]
+        t0 = time.monotonic()
+        code = main(["campaign", str(design_file), "--runs", "10", "--samples", "10", "--scheduler",
+                     f"tcp://127.0.0.1:{port}", "--no-replay"])
+        took = time.monotonic() - t0
+    err = capsys.readouterr().err
+    assert code == 2 and "within 1 s" in err and err.count("\n") == 1, err
+    assert took < 2.5, took
+
+
+def test_cluster_start_errors_are_one_line(example_spec, example_design, capsys, monkeypatch):
+    pytest.importorskip("dask.distributed")
+    import logging
+
+    import dask.distributed
+
+    def broken(*args, **kwargs):
+        try:
+            raise OSError("cannot bind")
+        except OSError:
+            logging.getLogger("distributed.scheduler").exception("a page of traceback")
+        raise RuntimeError("Cluster failed to start: Scheduler failed to start.")
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", broken)
+    from cosim.campaign import run_campaign
+
+    with pytest.raises(SimulationError, match="the local Dask cluster of 1 workers did not start"):
+        run_campaign(example_spec, example_design, runs=10, samples=5, workers=1, processes=False, replay=False)
+    assert "traceback" not in capsys.readouterr().err
+
+
+def test_unguarded_script_with_workers_is_refused_in_one_line(tmp_path, design_file):
+    pytest.importorskip("dask.distributed")
+    script = tmp_path / "unguarded.py"
+    script.write_text("from cosim.campaign import run_campaign\nfrom plant_fmu import default_spec\n"
+                      "from regulator_fmu import load_design\n"
+                      f"run_campaign(default_spec(), load_design({str(design_file)!r}), runs=10, samples=5, "
+                      "workers=1, replay=False)\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    assert "SimulationError: a campaign with worker processes was started from the top level" in r.stderr
+    assert 'if __name__ == "__main__":' in r.stderr and "bootstrapping" not in r.stderr
+
+
+def test_scheduler_killed_mid_run_is_one_line(example_spec, example_design, capfd):
+    pytest.importorskip("dask.distributed")
+    import socket
+    import time
+
+    from cosim.campaign import run_campaign
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], **quiet)
+    work = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                             "--no-dashboard"], **quiet)
+    try:
+        from dask.distributed import Client
+
+        with Client(address, timeout=60) as c:
+            c.wait_for_workers(1, timeout=60)
+
+        def kill(done, total):
+            if sched.poll() is None:
+                sched.kill()
+                sched.wait()
+
+        capfd.readouterr()
+        t0 = time.monotonic()
+        with pytest.raises(SimulationError, match="the Dask cluster failed") as info:
+            run_campaign(example_spec, example_design, runs=20000, samples=50, block_runs=500, chunk_runs=500,
+                         scheduler=address, progress=kill, replay=False, search_iterations=0)
+        assert time.monotonic() - t0 < 30 and "\n" not in str(info.value)
+        assert "Traceback" not in capfd.readouterr().err
+    finally:
+        for proc in (work, sched):
+            proc.kill()
+            proc.wait()
