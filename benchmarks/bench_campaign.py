@@ -65,8 +65,8 @@ def one(design_path, runs, samples, workers):
     if watcher:
         watcher.start()
     t = time.perf_counter()
-    res = run_campaign(spec, design, runs, samples, signal="iid", seed=1, replay=False, search_iterations=0,
-                       workers=workers)
+    res = run_campaign(spec, design, runs=runs, samples=samples, signal="iid", seed=1, replay=False,
+                       search_iterations=0, workers=workers)
     wall = time.perf_counter() - t
     stop.set()
     if watcher:
