@@ -43,6 +43,7 @@ ENV_EMIN, ENV_EMAX = -60, 40
 ENVELOPE_BINS = (ENV_EMAX - ENV_EMIN) << ENV_MANTISSA_BITS
 _ENV_SHIFT = 52 - ENV_MANTISSA_BITS
 _ENV_OFFSET = (1023 + ENV_EMIN) << ENV_MANTISSA_BITS
+FEW_MODES = 8  # up to this many modes, runs are grouped by one mask per mode; beyond, by one sort
 PRODUCT_ROWS = 16  # rows of every matrix product call (see Determinism above); 16 beat 32 and 64 here
 
 
@@ -51,6 +52,31 @@ def _aligned_zeros(rows, cols):
     raw = np.zeros(rows * cols + 8)
     skip = (-raw.ctypes.data % 64) // 8
     return raw[skip:skip + rows * cols].reshape(rows, cols)
+
+
+def _mode_groups(s, masks):
+    """``(mode index, runs in that mode in run order)`` for each mode present in ``s``; ``None``: every run.
+
+    With few modes, one mask per mode; with many, one stable sort (the same groups, in mode order).
+    """
+    B = s.shape[0]
+    if masks is not None:
+        for i in range(masks.shape[0]):
+            np.equal(s, i + 1, out=masks[i])
+            cnt = np.count_nonzero(masks[i])
+            if cnt == B:
+                yield i, None
+            elif cnt:
+                yield i, np.flatnonzero(masks[i])
+        return
+    order = np.argsort(s, kind="stable")
+    ss = s[order]
+    bounds = np.r_[0, np.flatnonzero(ss[1:] != ss[:-1]) + 1, B]
+    if bounds.size == 2:
+        yield int(ss[0]) - 1, None
+        return
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        yield int(ss[a]) - 1, order[a:b]
 
 
 def _tiled_matmul(src, Wi, out, rows):
@@ -247,8 +273,7 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
     ae = np.empty((p, B))
     mk = np.empty(B)
     mask = np.empty(B, dtype=bool)
-    masks = np.empty((N, B), dtype=bool)
-    counts = np.zeros(N, dtype=np.int64)
+    masks = np.empty((N, B), dtype=bool) if N <= FEW_MODES else None
     if envelope_window is not None:
         n_win = -(-K // int(envelope_window))
         hist = np.zeros((n_win, ENVELOPE_BINS), dtype=np.int64)
@@ -263,15 +288,11 @@ def run_batch(loop, z0, sigma, samples=None, tol=0.0, observe=None, envelope_win
             np.maximum(x2_peak, x2, out=x2_peak)
         # each mode's runs are gathered in run order, advanced in tiles of PRODUCT_ROWS rows and written back
         # (or advanced in place when every run is in that mode: the same tiles, the same positions)
-        for i in range(N):
-            np.equal(s, i + 1, out=masks[i])
-            counts[i] = np.count_nonzero(masks[i])
-        for i in range(N):
-            cnt = int(counts[i])
-            if cnt == B:
+        for i, ix in _mode_groups(s, masks):
+            if ix is None:
                 _tiled_matmul(prev, W[i], S, Bp)
-            elif cnt:
-                ix = np.flatnonzero(masks[i])
+            else:
+                cnt = ix.size
                 np.take(prev, ix, axis=0, out=gathered[:cnt], mode="clip")  # "raise" would buffer the copy
                 _tiled_matmul(gathered, W[i], product, -(-cnt // PRODUCT_ROWS) * PRODUCT_ROWS)
                 S[ix] = product[:cnt]

@@ -622,3 +622,23 @@ def test_scheduler_killed_mid_run_is_one_line(example_spec, example_design, capf
         for proc in (work, sched):
             proc.kill()
             proc.wait()
+
+
+def test_many_modes_are_grouped_by_sort_with_the_same_numbers(monkeypatch):
+    import cosim.reference.batch as batch
+
+    spec = random_solvable_spec(4, 2, 2, 12, seed=8)
+    design = _random_design(spec, 3, seed=9)
+    loop = ClosedLoop.from_design(spec, design)
+    rng = np.random.default_rng(3)
+    z0 = rng.uniform(-1, 1, (37, loop.d))
+    sigma = rng.integers(1, spec.n_modes + 1, (37, 25))
+    sigma[:, 4] = 5  # every run in one mode at one sample
+    assert spec.n_modes > batch.FEW_MODES
+    by_sort, _ = simulate_batch(loop, z0, sigma)
+    monkeypatch.setattr(batch, "FEW_MODES", spec.n_modes)
+    by_mask, _ = simulate_batch(loop, z0, sigma)
+    assert np.array_equal(by_sort, by_mask)
+    for r in (0, 36):
+        ref = simulate_closed_loop(spec, design, sigma[r], *loop.split(z0[r]))
+        np.testing.assert_allclose(by_sort[r], ref.e, rtol=0, atol=TOL * max(1.0, float(np.abs(ref.e).max())))
