@@ -213,9 +213,10 @@ def _first_line(exc):
 
 def _probe(scheme, host, port, timeout):
     """Connect, and for ``tcp://`` wait for the scheduler's first bytes (a Dask scheduler speaks first)."""
+    deadline = time.monotonic() + timeout
     with socket.create_connection((host, port), timeout=timeout) as sock:
         if scheme == "tcp":
-            sock.settimeout(timeout)
+            sock.settimeout(max(0.01, deadline - time.monotonic()))
             if not sock.recv(1):
                 raise ConnectionError("the peer closed the connection")
 
