@@ -20,6 +20,7 @@ import logging
 import os
 import socket
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -240,12 +241,24 @@ def connect(scheduler, timeout=None):
     from dask.distributed import Client
 
     left = max(0.5, timeout - (time.monotonic() - t0))
-    try:
-        with quiet_distributed(), dask.config.set({"distributed.comm.timeouts.connect": f"{left}s"}):
-            return Client(address, timeout=left)
-    except (OSError, TimeoutError) as exc:
-        raise SimulationError(f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s "
-                              f"({_first_line(exc)})") from None
+    made = {}
+
+    def make():  # in a thread, so that a peer that answers but not as a scheduler cannot hold us past the deadline
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{left}s"}):
+                made["client"] = Client(address, timeout=left)
+        except Exception as exc:  # noqa: BLE001 - e.g. MemoryError when a banner is read as a frame length
+            made["error"] = exc
+
+    with quiet_distributed():
+        worker = threading.Thread(target=make, name="swreg-dask-connect", daemon=True)
+        worker.start()
+        worker.join(left + 0.5)
+    if "client" in made:
+        return made["client"]
+    reason = "no answer as a Dask scheduler" if "error" not in made else \
+        f"{type(made['error']).__name__}: {_first_line(made['error'])}"
+    raise SimulationError(f"cannot reach a Dask scheduler at {scheduler} within {timeout:g} s ({reason})")
 
 
 def _cluster_errors():

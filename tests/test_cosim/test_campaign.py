@@ -548,6 +548,29 @@ def test_scheduler_that_never_answers_fails_in_the_stated_time(design_file, caps
     err = capsys.readouterr().err
     assert code == 2 and "within 1 s" in err and err.count("\n") == 1, err
     assert took < 2.5, took
+    # a peer that speaks first, but not as a scheduler (an SSH banner read as a frame length)
+    import threading
+
+    with socket.socket() as banner:
+        banner.bind(("127.0.0.1", 0))
+        banner.listen(4)
+        held = []
+
+        def serve():
+            conn, _ = banner.accept()
+            conn.sendall(b"SSH-2.0-OpenSSH_9.0\r\n")
+            held.append(conn)
+
+        threading.Thread(target=serve, daemon=True).start()
+        t0 = time.monotonic()
+        code = main(["campaign", str(design_file), "--runs", "10", "--samples", "10", "--scheduler",
+                     f"tcp://127.0.0.1:{banner.getsockname()[1]}", "--no-replay"])
+        took = time.monotonic() - t0
+        for conn in held:
+            conn.close()
+    err = capsys.readouterr().err
+    assert code == 2 and "within 1 s" in err and err.count("\n") == 1, err
+    assert took < 2.5, took
 
 
 def test_cluster_start_errors_are_one_line(example_spec, example_design, capsys, monkeypatch):
