@@ -4,10 +4,17 @@ The counterpart of :mod:`plant_fmu.fmi.fmi2` for the native backend's FMI 3.0
 glue (``c/fmi3_glue.c``).  Differences from FMI 2.0 that show here:
 
 - types are ``Float64`` / ``Int32`` elements with the attributes on the element;
-- exactly one ``independent`` variable, ``time``, whose value reference is the
-  one after the model's variables (the glue answers it with the current time);
-- ``ModelStructure`` lists ``<Output>`` and ``<InitialUnknown>`` elements whose
-  ``dependencies`` are value references (FMI 2.0: 1-based indices);
+- exactly one ``independent`` variable, ``time``, first in ``ModelVariables``;
+- value references are the variables' 1-based positions in ``ModelVariables``
+  (``time`` is 1, the interface's variable ``vr`` is ``vr + 2``), so the
+  ``dependencies`` of ``<Output>`` and ``<InitialUnknown>`` (value references)
+  read the same as FMI 2.0's 1-based indices, as some importers read them;
+- sample-held ``Float64`` outputs declared ``discrete`` in the interface are
+  written ``continuous``: FMI 3.0.2 (common schema, ``variability``) says of a
+  discrete variable "If Event Mode is used, the value of the variable may only
+  change in Event Mode", and they change at every ``fmi3DoStep``; ``Int32``
+  outputs stay discrete and change in Event Mode only (the glue holds them and
+  answers ``eventHandlingNeeded``);
 - the source files are described by ``sources/buildDescription.xml`` only;
 - ``<CoSimulation hasEventMode="true">`` with every capability declared as it is:
   no early return, no intermediate update, no Clocks, no derivatives.
@@ -19,7 +26,7 @@ glue (``c/fmi3_glue.c``).  Differences from FMI 2.0 that show here:
 from xml.etree import ElementTree as ET
 
 __all__ = ["model_description_xml", "model_structure", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE",
-           "FMI_VERSION", "TYPE_NAMES", "time_value_reference"]
+           "FMI_VERSION", "TYPE_NAMES", "time_value_reference", "value_reference", "variability"]
 
 FMI_VERSION = "3.0"
 LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError")
@@ -45,9 +52,27 @@ def _num(value):
     return repr(float(value)) if isinstance(value, float) else str(value)
 
 
+#: the value reference of ``time`` and the offset of the interface's value references (positions, 1-based)
+TIME_VR = 1
+VR_OFFSET = 2
+
+
 def time_value_reference(interface):
-    """The value reference of the independent variable ``time`` (the one after the model's variables)."""
-    return len(interface.variables)
+    """The value reference of the independent variable ``time``: 1, its position in ``ModelVariables``."""
+    del interface
+    return TIME_VR
+
+
+def value_reference(variable):
+    """The FMI 3.0 value reference of an interface variable: its 1-based position in ``ModelVariables``."""
+    return variable.vr + VR_OFFSET
+
+
+def variability(variable):
+    """The FMI 3.0 variability: sample-held ``Float64`` outputs are ``continuous`` (see the module docstring)."""
+    if variable.causality == "output" and variable.type == "Real" and variable.variability == "discrete":
+        return "continuous"
+    return variable.variability
 
 
 def model_structure(interface, parent=None):
@@ -55,8 +80,8 @@ def model_structure(interface, parent=None):
     ms = ET.Element("ModelStructure") if parent is None else ET.SubElement(parent, "ModelStructure")
     for tag, table in (("Output", interface.outputs), ("InitialUnknown", interface.initial_unknowns)):
         for name in sorted(table, key=lambda n: interface[n].vr):
-            deps = sorted(interface[d].vr for d in table[name])
-            ET.SubElement(ms, tag, {"valueReference": str(interface[name].vr),
+            deps = sorted(value_reference(interface[d]) for d in table[name])
+            ET.SubElement(ms, tag, {"valueReference": str(value_reference(interface[name])),
                                     "dependencies": " ".join(map(str, deps))})
     return ms
 
@@ -93,8 +118,8 @@ def model_description_xml(interface, guid, model_identifier, source_files, gener
                                   "causality": "independent", "variability": "continuous",
                                   "description": "simulation time"})
     for v in interface.variables:
-        attrib = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
-                  "causality": v.causality, "variability": v.variability}
+        attrib = {"name": v.name, "valueReference": str(value_reference(v)), "description": v.description,
+                  "causality": v.causality, "variability": variability(v)}
         if v.initial is not None:
             attrib["initial"] = v.initial
         if v.start is not None and v.initial != "calculated" and v.causality not in ("output", "calculatedParameter"):

@@ -3,9 +3,10 @@
 An FMU is made of three kinds of C file, as in the Modelica Association's
 Reference-FMUs:
 
-- the shared FMI glue of the FMI version (``c/fmi2_glue.c`` or
-  ``c/fmi3_glue.c``): state machine, value access, faults, FMU state,
-  serialization;
+- the version-independent instance core (``c/swreg_instance.c``: values,
+  steps on the sample grid, faults, FMU state and its serialization) and the
+  thin adapter of the FMI version (``c/fmi2_glue.c`` or ``c/fmi3_glue.c``:
+  signatures, state machine, logger);
 - one model file with the equations (``plant.c``, ``regulator.c``,
   ``switching.c``), written against ``c/swreg_model.h``;
 - generated ``model_config.h`` (sizes, value references) and ``model_data.c``
@@ -42,6 +43,8 @@ __all__ = ["build_native_fmu", "find_compiler", "C_DIR", "compile_flags", "FMI_V
 FMI_VERSIONS = {2: fmi2, 3: fmi3}
 
 C_DIR = Path(__file__).resolve().parent / "c"
+#: the instance core shared by the FMI 2.0 and 3.0 adapters
+CORE = "swreg_instance.c"
 GUID_NAMESPACE = uuid.UUID("5b0c3f1e-8f8e-4c52-9f7a-2f3f5f0a9a11")
 _TYPE = {"Real": "SWREG_REAL", "Integer": "SWREG_INTEGER"}
 _CAUSALITY = {"parameter": "SWREG_PARAMETER", "calculatedParameter": "SWREG_CALCULATED_PARAMETER",
@@ -168,7 +171,7 @@ def _guid(model, version):
                          "interface": model.interface.to_dict(), "defines": model.defines,
                          "arrays": {k: [float(x) for x in v] for k, v in model.arrays.items()}},
                         sort_keys=True).encode())
-    for path in sorted(C_DIR.glob("*.h")) + [C_DIR / version.GLUE, Path(model.c_source)]:
+    for path in sorted(C_DIR.glob("*.h")) + [C_DIR / CORE, C_DIR / version.GLUE, Path(model.c_source)]:
         h.update(path.read_bytes())
     return "{" + str(uuid.uuid5(GUID_NAMESPACE, h.hexdigest())) + "}"
 
@@ -178,8 +181,9 @@ def write_sources(model, sources_dir, guid, version=fmi2):
     sources_dir = Path(sources_dir)
     sources_dir.mkdir(parents=True, exist_ok=True)
     model_c = Path(model.c_source).name
-    c_files = [version.GLUE, model_c, "model_data.c"]
-    shutil.copyfile(C_DIR / version.GLUE, sources_dir / version.GLUE)
+    c_files = [version.GLUE, CORE, model_c, "model_data.c"]
+    for name in (version.GLUE, CORE):
+        shutil.copyfile(C_DIR / name, sources_dir / name)
     shutil.copyfile(model.c_source, sources_dir / model_c)
     for header in sorted(C_DIR.glob("*.h")):  # swreg_model.h and the helpers the model files share
         shutil.copyfile(header, sources_dir / header.name)

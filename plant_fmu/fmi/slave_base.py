@@ -9,9 +9,15 @@ equations: :meth:`setup`, :meth:`initialize_state`, :meth:`compute_outputs`,
 
 pythonfmu turns any Python exception into ``fmi2Fatal``, so nothing here
 raises: every fault is logged through the FMU logger and answered as the
-native FMUs answer it where pythonfmu lets a slave choose (a refused step is
-``fmi2Discard``).  A refused *set* cannot return ``fmi2Error`` through
-pythonfmu: it is logged as an error and the value is ignored.
+native FMUs answer it where pythonfmu lets a slave choose.  The steps follow
+the native rules (samples counted from ``currentCommunicationPoint + h``
+rounded to the sample grid, a sliver that ends on the current sample is an OK
+no-op, at most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of
+k >= 2 samples logs its note once), but pythonfmu gives a slave only OK or
+``fmi2Discard`` for a step, and OK for a get or a set: a refused step is
+``fmi2Discard`` (logged as an error), a refused *set* is logged as an error and
+the value ignored, and outputs read with no mode in force are 0 with a
+warning in the log.
 
 At build time this module is copied into the FMU as
 ``swreg_<version>_base.py`` (and the slaves as ``swreg_<version>_<kind>.py``),
@@ -27,7 +33,10 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu.enums import Fmi2Status
 
 DATA_FILE = "swreg_data.json"
-MAX_STEPS = 10 ** 12
+#: the bound of one step's work, in samples (as the native FMUs')
+MAX_STEP_SAMPLES = 10 ** 7
+#: relative tolerance of "on the sample grid", in samples
+GRID_TOL = 1e-9
 
 
 class SwregSlave(Fmi2Slave):
@@ -57,6 +66,8 @@ class SwregSlave(Fmi2Slave):
         self.vr_sigma = self.slot["sigma"].start
         self.vr_unset = self.slot["sigma_when_unset"].start if "sigma_when_unset" in self.slot else -1
         self.samples = 0
+        self.t0 = 0.0
+        self.warned_multi_sample = False
         self.dirty = True
         self.initialized = False
         self.terminated = False
@@ -93,6 +104,14 @@ class SwregSlave(Fmi2Slave):
         """None when ``value`` is valid for parameter ``vr``, else a message."""
         return None
 
+    def check_input(self, vr, value):
+        """None when ``value`` may be stored in the Integer input ``vr``, else a message."""
+        return None
+
+    #: None when a step of several samples with the inputs held is what the model means, else the note logged
+    #: once per instance (the regulator's: another controller than the certified one)
+    multi_sample_note = None
+
     # --- helpers for models -------------------------------------------------------------------
     def values(self, group):
         return self.v[self.slot[group]]
@@ -123,7 +142,11 @@ class SwregSlave(Fmi2Slave):
         if self.inputs_of[type_name].issuperset(vrs):  # the fast path: inputs only
             v = self.v
             for vr, value in zip(vrs, values):
-                v[vr] = value
+                msg = self.check_input(vr, value) if type_name == "Integer" else None
+                if msg is None:
+                    v[vr] = value
+                else:
+                    self._refuse_set(msg)
             self.dirty = True
             return
         try:
@@ -183,6 +206,10 @@ class SwregSlave(Fmi2Slave):
         return self._get(vrs, "Integer", int)
 
     # --- FMI --------------------------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if start_time is not None and math.isfinite(start_time):
+            self.t0 = float(start_time)
+
     def enter_initialization_mode(self):
         self.initialize_state()
         self.samples = 0
@@ -203,26 +230,47 @@ class SwregSlave(Fmi2Slave):
                 self.log("fmi2DoStep is not allowed " + ("after fmi2Terminate" if self.terminated else
                                                          "before fmi2ExitInitializationMode"), Fmi2Status.error)
                 return False
-            k = step_size / self.Ts  # NaN and Inf fail the range test below
-            steps = int(k + 0.5) if 0.5 <= k < MAX_STEPS else 0
-            if steps < 1 or abs(k - steps) > 1e-9 * max(1.0, k):
-                self.log(f"step size {step_size:g} s is not a positive multiple of the sampling time "
-                         f"Ts = {self.Ts:g} s; step refused", Fmi2Status.discard)
+            steps, msg = self._samples_of(current_time, step_size)
+            if msg is not None:
+                self.log(msg, Fmi2Status.error)
                 return False
+            if steps == 0:  # a sliver that ends on the current sample: nothing to compute
+                return True
             msg = self.step(steps)
             if msg is not None:
-                self.log(msg, Fmi2Status.discard)
+                self.log(msg, Fmi2Status.error)
                 return False
             self.samples += steps
             self.dirty = True
+            if steps >= 2 and self.multi_sample_note and not self.warned_multi_sample:
+                self.warned_multi_sample = True
+                self.log(f"a step of {steps} samples: {self.multi_sample_note}", Fmi2Status.warning)
             return True
         except Exception as exc:  # noqa: BLE001 - pythonfmu would turn it into fmi2Fatal
             self.log(f"internal error in doStep: {exc!r}; step refused", Fmi2Status.error)
             return False
 
+    def _samples_of(self, t, h):
+        """``(steps, None)``: the samples from the FMU's time to ``t + h`` rounded to the grid; else ``(0, message)``."""
+        if not (math.isfinite(h) and h > 0 and math.isfinite(t)):
+            return 0, f"step size {h:g} s from t = {t:g} s is not a positive finite time; step refused"
+        start, end = (t - self.t0) / self.Ts, (t + h - self.t0) / self.Ts
+        tol = GRID_TOL * max(1.0, abs(end))
+        if not abs(start - self.samples) <= tol:
+            return 0, (f"the step starts at t = {t!r} s, but the FMU is at t = {self.t0 + self.samples * self.Ts!r} s "
+                       f"(sample {self.samples}); step refused")
+        if not end - self.samples < MAX_STEP_SAMPLES + 0.5:
+            return 0, (f"step size {h:g} s is {end - self.samples:g} samples of Ts = {self.Ts:g} s, more than the "
+                       f"{MAX_STEP_SAMPLES} samples one step may advance; step refused (step in shorter pieces)")
+        k_end = math.floor(end + 0.5)
+        if not abs(end - k_end) <= tol:
+            return 0, (f"step size {h:g} s from t = {t:g} s does not end on the sample grid of Ts = {self.Ts:g} s "
+                       "(it must be a positive multiple of Ts); step refused")
+        return max(0, k_end - self.samples), None
+
     def _get_fmu_state(self):
         return {"v": list(self.v), "s": [float(x) for x in self.s], "samples": int(self.samples),
-                "initialized": self.initialized, "terminated": self.terminated}
+                "initialized": self.initialized, "terminated": self.terminated, "t0": self.t0}
 
     def _set_fmu_state(self, state):
         self.v = [float(x) for x in state["v"]]
@@ -230,6 +278,7 @@ class SwregSlave(Fmi2Slave):
         self.samples = int(state["samples"])
         self.initialized = bool(state["initialized"])
         self.terminated = bool(state["terminated"])
+        self.t0 = float(state["t0"])
         self.dirty = True
 
     # helpers for the models' messages
@@ -257,6 +306,19 @@ class SwitchedSlave(SwregSlave):
         if not math.isfinite(value):
             return f"{name} = {value}: initial states must be finite numbers"
         return None
+
+    def check_input(self, vr, value):
+        if vr == self.vr_sigma and not 0 <= value <= self.n_modes:
+            return f"sigma = {value} is outside 0..{self.n_modes} (0: unset, else a mode); the value is refused"
+        return None
+
+    def no_mode(self, count):
+        """The outputs while no mode is in force: ``count`` zeros, with a warning in the log."""
+        sigma = int(self.v[self.vr_sigma])
+        why = ("sigma = 0 (unset) and sigma_when_unset = 0 (off): no mode is in force" if sigma == 0 else
+               f"sigma = {sigma} is outside the modes 1..{self.n_modes}")
+        self.log(f"{why}; the outputs read 0", Fmi2Status.warning)
+        return [0.0] * count
 
     def step_refusal(self, mode, inputs):
         """None when ``mode`` is a mode and every input of group ``inputs`` is finite, else the message."""

@@ -7,24 +7,24 @@
  * serialization.  No global mutable state: every instance carries its own data.
  *
  * Semantics (hasEventMode = true, no Clocks):
- *   - the outputs are computed on read from the internal state at the current sample and the inputs as
- *     they are now, in every mode; in Event Mode this is what FMI 3.0 asks (inputs set and outputs read
- *     in any order); in Step Mode the standard forbids a get after a set without fmi3DoStep, and a
- *     conforming importer sees the outputs of the inputs held over the last step;
- *   - fmi3UpdateDiscreteStates changes nothing (the sample transition x(k) -> x(k+1) is done by
- *     fmi3DoStep, with the inputs held) and never asks for another iteration or a time event;
- *   - fmi3DoStep of h = k Ts advances k samples with the inputs held (as in FMI 2.0); it never returns
- *     early and never asks for event handling.
+ *   - value references are the variables' 1-based positions in ModelVariables: time is 1, the model's
+ *     variable of index k is k + 2;
+ *   - the Float64 outputs are declared continuous (FMI 3.0.2 lets them change in Step Mode); they are
+ *     computed on read from the internal state at the current sample and the inputs as they are now;
+ *   - the Int32 outputs (the switching FMU's sigma) are discrete: with eventModeUsed, a value that the
+ *     step changed stays held, fmi3DoStep answers eventHandlingNeeded = true, and the new value is
+ *     published by fmi3UpdateDiscreteStates in Event Mode (FMI 3.0.2, variability = discrete: "If Event
+ *     Mode is used, the value of the variable may only change in Event Mode");
+ *   - fmi3DoStep of h advances the samples from the FMU's time to t + h rounded to the sample grid, with
+ *     the inputs held (as in FMI 2.0); it never returns early.
  *
  * Faults never crash the host.  Each is logged through logMessage (when logging is on, as FMI 3.0
- * requires) and answered with:
- *   fmi3Discard  a step that is not a positive multiple of Ts, a sigma outside the modes, a non-finite
- *                input (the step is refused, the state unchanged, the instance usable);
- *   fmi3Error    a call in the wrong state, a set of a variable that is not settable in the current
- *                state, an unknown value reference, a wrong number of values, a non-finite initial
- *                state, an invalid sigma_when_unset, a step past the stop time, a bad FMU state, a
- *                function this FMU does not provide.  A refused call changes nothing.
- * fmi3Fatal is never returned.
+ * requires) and answered as the FMI 2.0 adapter answers it: fmi3Warning for outputs read with no mode in
+ * force and for a regulator step of k >= 2 samples; fmi3Error for a step that cannot be carried out (an
+ * illegal argument, FMI 3.0.2 section 2.2.3: "When detecting illegal arguments ... the FMU must return
+ * fmi3Error"), a step past the stop time, a call in the wrong state, a refused set, an unknown value
+ * reference, a wrong number of values, a bad FMU state, a function this FMU does not provide.  A refused
+ * call changes nothing and the instance stays usable.  fmi3Fatal is never returned.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -34,34 +34,26 @@
 
 #include "fmi3Functions.h"
 #include "swreg_model.h"
-#include "swreg_glue.h"
+#include "swreg_instance.h"
 
 #define SWREG_STATE_MAGIC 0x33524753u /* "SGR3" */
-#define VR_TIME N_VARS /* the independent variable: the value reference after the model's variables */
+#define VR_TIME 1u   /* the independent variable, first in ModelVariables */
+#define VR_OFFSET 2u /* the value reference of the model's variable of index 0 */
 
-typedef enum { PH_INSTANTIATED, PH_INITIALIZATION, PH_EVENT, PH_STEP, PH_TERMINATED } Phase;
+typedef enum { PH_INSTANTIATED, PH_INITIALIZATION, PH_EVENT, PH_STEP, PH_TERMINATED, N_PHASES } Phase;
 
 enum { CAT_WARNING = 1, CAT_DISCARD = 2, CAT_ERROR = 4, CAT_ALL = 7 };
 
 typedef struct {
-    ModelState st;
-    Phase phase;
-    double t0;
-    int stop_defined;
-    double stop;
-} Snapshot;
-
-typedef struct {
-    Snapshot d;
-    int dirty;      /* outputs must be recomputed */
+    SwregCore core;
     int categories; /* enabled log categories (CAT_*) */
     int event_mode_used;
     char *name;
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback log;
-    char msg[512];
 } Instance;
 
+#define PHASE (in->core.d.phase)
 
 /* ---------------------------------------------------------------------------------------------- */
 
@@ -73,33 +65,32 @@ static const char *category_of(fmi3Status status, int *bit) {
     }
 }
 
-static void logmsg(Instance *in, fmi3Status status, const char *fmt, ...) {
-    char text[768], safe[1600];
-    va_list ap;
+/* The core's logger: only enabled categories are logged (FMI 3.0); '#' escapes value references in FMI 3.0
+   messages, so a literal '#' is written "##". */
+static void emit(void *owner, SwregStatus status, const char *text) {
+    Instance *in = (Instance *)owner;
+    char safe[1600];
     int bit;
-    const char *category;
     if (!in || !in->log) return;
-    category = category_of(status, &bit);
-    if (!(in->categories & bit)) return; /* FMI 3.0: only enabled categories are logged */
-    va_start(ap, fmt);
-    vsnprintf(text, sizeof text, fmt, ap);
-    va_end(ap);
-    /* '#' escapes value references in FMI 3.0 messages: write a literal '#' as "##" */
+    const char *category = category_of((fmi3Status)status, &bit);
+    if (!(in->categories & bit)) return;
     size_t o = 0;
     for (size_t i = 0; text[i] && o + 2 < sizeof safe; i++) {
         if (text[i] == '#') safe[o++] = '#';
         safe[o++] = text[i];
     }
     safe[o] = 0;
-    in->log(in->env, status, category, safe);
+    in->log(in->env, (fmi3Status)status, category, safe);
 }
+
+#define logmsg(in, status, ...) ((fmi3Status)swreg_log(&(in)->core, (SwregStatus)(status), __VA_ARGS__))
 
 static fmi3Status fail(Instance *in, const char *text) {
     logmsg(in, fmi3Error, "%s", text);
     return fmi3Error;
 }
 
-static const char *phase_name(Phase p) {
+static const char *phase_name(int p) {
     switch (p) {
     case PH_INSTANTIATED: return "Instantiated";
     case PH_INITIALIZATION: return "Initialization Mode";
@@ -110,24 +101,9 @@ static const char *phase_name(Phase p) {
 }
 
 static fmi3Status wrong_state(Instance *in, const char *function) {
-    logmsg(in, fmi3Error, "%s is not allowed in the state %s", function, phase_name(in->d.phase));
+    logmsg(in, fmi3Error, "%s is not allowed in the state %s", function, phase_name(PHASE));
     return fmi3Error;
 }
-
-static void refresh(Instance *in) {
-    if (in->dirty) {
-        model_outputs(&in->d.st);
-        in->dirty = 0;
-    }
-}
-
-static void set_starts(Instance *in) {
-    for (int vr = 0; vr < N_VARS; vr++) in->d.st.v[vr] = swreg_variables[vr].start;
-    model_initialize(&in->d.st);
-    in->dirty = 1;
-}
-
-static double current_time(const Instance *in) { return in->d.t0 + (double)in->d.st.samples * SWREG_TS; }
 
 #define INSTANCE(c)                                                                                              \
     Instance *in = (Instance *)(c);                                                                              \
@@ -169,7 +145,7 @@ static void log_probe(const char *name, fmi3InstanceEnvironment env, fmi3LogMess
     probe.env = env;
     probe.log = log;
     probe.categories = on ? CAT_ALL : 0;
-    logmsg(&probe, fmi3Error, "%s", text);
+    emit(&probe, SWREG_ERROR, text);
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -220,8 +196,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     in->log = logMessage;
     in->categories = loggingOn ? CAT_ALL : 0;
     in->event_mode_used = eventModeUsed ? 1 : 0;
-    in->d.phase = PH_INSTANTIATED;
-    set_starts(in);
+    swreg_core_init(&in->core, emit, in, N_PHASES, VR_OFFSET, (int)VR_TIME, "Float64", "Int32");
+    in->core.hold_discrete = in->event_mode_used; /* discrete outputs change in Event Mode only */
     return in;
 }
 
@@ -266,25 +242,23 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     INSTANCE(c);
     (void)toleranceDefined;
     (void)tolerance;
-    if (in->d.phase != PH_INSTANTIATED) return wrong_state(in, "fmi3EnterInitializationMode");
+    if (PHASE != PH_INSTANTIATED) return wrong_state(in, "fmi3EnterInitializationMode");
     if (!isfinite(startTime)) return fail(in, "fmi3EnterInitializationMode: the start time is not finite");
     if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))
         return fail(in, "fmi3EnterInitializationMode: the stop time is not a finite time after the start time");
-    in->d.t0 = startTime;
-    in->d.stop_defined = stopTimeDefined ? 1 : 0;
-    in->d.stop = stopTimeDefined ? stopTime : 0.0;
-    in->d.phase = PH_INITIALIZATION;
-    model_initialize(&in->d.st);
-    in->dirty = 1;
+    in->core.d.t0 = startTime;
+    in->core.d.stop_defined = stopTimeDefined ? 1 : 0;
+    in->core.d.stop = stopTimeDefined ? stopTime : 0.0;
+    PHASE = PH_INITIALIZATION;
+    swreg_initialize(&in->core);
     return fmi3OK;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
     INSTANCE(c);
-    if (in->d.phase != PH_INITIALIZATION) return wrong_state(in, "fmi3ExitInitializationMode");
-    model_initialize(&in->d.st);
-    in->d.phase = in->event_mode_used ? PH_EVENT : PH_STEP; /* FMI 3.0: Event Mode when eventModeUsed */
-    in->dirty = 1;
+    if (PHASE != PH_INITIALIZATION) return wrong_state(in, "fmi3ExitInitializationMode");
+    swreg_initialize(&in->core);
+    PHASE = in->event_mode_used ? PH_EVENT : PH_STEP; /* FMI 3.0: Event Mode when eventModeUsed */
     return fmi3OK;
 }
 
@@ -292,15 +266,15 @@ fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     INSTANCE(c);
     if (!in->event_mode_used)
         return fail(in, "fmi3EnterEventMode: the instance was created with eventModeUsed = false");
-    if (in->d.phase != PH_STEP) return wrong_state(in, "fmi3EnterEventMode");
-    in->d.phase = PH_EVENT;
+    if (PHASE != PH_STEP) return wrong_state(in, "fmi3EnterEventMode");
+    PHASE = PH_EVENT;
     return fmi3OK;
 }
 
 fmi3Status fmi3EnterStepMode(fmi3Instance c) {
     INSTANCE(c);
-    if (in->d.phase != PH_EVENT) return wrong_state(in, "fmi3EnterStepMode");
-    in->d.phase = PH_STEP;
+    if (PHASE != PH_EVENT) return wrong_state(in, "fmi3EnterStepMode");
+    PHASE = PH_STEP;
     return fmi3OK;
 }
 
@@ -309,8 +283,9 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesN
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
     INSTANCE(c);
-    if (in->d.phase != PH_EVENT) return wrong_state(in, "fmi3UpdateDiscreteStates");
-    /* the sample transition happens in fmi3DoStep; nothing is pending, no time event is announced */
+    if (PHASE != PH_EVENT) return wrong_state(in, "fmi3UpdateDiscreteStates");
+    /* the sample transition happens in fmi3DoStep; here the discrete outputs it changed are published */
+    swreg_publish(&in->core);
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
@@ -322,43 +297,25 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesN
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
     INSTANCE(c);
-    if (in->d.phase != PH_STEP && in->d.phase != PH_EVENT) return wrong_state(in, "fmi3Terminate");
-    in->d.phase = PH_TERMINATED;
+    if (PHASE != PH_STEP && PHASE != PH_EVENT) return wrong_state(in, "fmi3Terminate");
+    PHASE = PH_TERMINATED;
     return fmi3OK;
 }
 
 fmi3Status fmi3Reset(fmi3Instance c) {
     INSTANCE(c);
-    in->d.phase = PH_INSTANTIATED;
-    in->d.t0 = 0.0;
-    in->d.stop_defined = 0;
-    in->d.stop = 0.0;
-    set_starts(in);
+    swreg_reset(&in->core);
     return fmi3OK;
 }
 
 /* --- values ----------------------------------------------------------------------------------- */
 
-static fmi3Status check_vr(Instance *in, const char *fn, fmi3ValueReference vr, SwregType type) {
-    if (vr >= (fmi3ValueReference)N_VARS || swreg_variables[vr].type != type) {
-        logmsg(in, fmi3Error, "%s: no %s variable has the value reference %u", fn,
-               type == SWREG_REAL ? "Float64" : "Int32", (unsigned)vr);
-        return fmi3Error;
-    }
-    return fmi3OK;
-}
-
 static fmi3Status check_counts(Instance *in, const char *fn, const fmi3ValueReference vr[], size_t nvr,
                                const void *values, size_t nValues) {
-    if (nvr > 0 && (!vr || !values)) {
-        logmsg(in, fmi3Error, "%s: null argument", fn);
-        return fmi3Error;
-    }
-    if (nValues != nvr) {
-        logmsg(in, fmi3Error, "%s: %u values for %u value references (all variables are scalars)", fn,
-               (unsigned)nValues, (unsigned)nvr);
-        return fmi3Error;
-    }
+    if (nvr > 0 && (!vr || !values)) return logmsg(in, fmi3Error, "%s: null argument", fn);
+    if (nValues != nvr)
+        return logmsg(in, fmi3Error, "%s: %u values for %u value references (all variables are scalars)", fn,
+                      (unsigned)nValues, (unsigned)nvr);
     return fmi3OK;
 }
 
@@ -366,49 +323,17 @@ static fmi3Status get_values(Instance *in, const char *fn, const fmi3ValueRefere
                              SwregType type, fmi3Float64 *reals, fmi3Int32 *ints, size_t nValues) {
     if (check_counts(in, fn, vr, nvr, reals ? (const void *)reals : (const void *)ints, nValues) != fmi3OK)
         return fmi3Error;
-    if (nvr == 0) return fmi3OK;
-    refresh(in); /* also in Instantiated, where FMI 3.0 lets the importer read the start values */
-    for (size_t k = 0; k < nvr; k++) {
-        if (reals && vr[k] == (fmi3ValueReference)VR_TIME) {
-            reals[k] = current_time(in);
-            continue;
-        }
-        if (check_vr(in, fn, vr[k], type) != fmi3OK) return fmi3Error;
-        double value = in->d.st.v[vr[k]];
-        if (reals) reals[k] = value;
-        else ints[k] = (fmi3Int32)value;
-    }
-    return fmi3OK;
+    /* also in Instantiated, where FMI 3.0 lets the importer read the start values */
+    return (fmi3Status)swreg_get(&in->core, fn, vr, nvr, type, reals, ints);
 }
 
 static fmi3Status set_values(Instance *in, const char *fn, const fmi3ValueReference vr[], size_t nvr,
                              SwregType type, const fmi3Float64 *reals, const fmi3Int32 *ints, size_t nValues) {
     if (check_counts(in, fn, vr, nvr, reals ? (const void *)reals : (const void *)ints, nValues) != fmi3OK)
         return fmi3Error;
-    if (nvr == 0) return fmi3OK;
-    if (in->d.phase == PH_TERMINATED) return wrong_state(in, fn);
-    /* validate everything first: a refused call changes nothing */
-    for (size_t k = 0; k < nvr; k++) {
-        if (reals && vr[k] == (fmi3ValueReference)VR_TIME) {
-            logmsg(in, fmi3Error, "%s: time is the independent variable and cannot be set", fn);
-            return fmi3Error;
-        }
-        if (check_vr(in, fn, vr[k], type) != fmi3OK) return fmi3Error;
-        double value = reals ? reals[k] : (double)ints[k];
-        if (swreg_set_refusal(&in->d.st, (int)vr[k], value, in->d.phase == PH_STEP || in->d.phase == PH_EVENT,
-                              "fmi3ExitInitializationMode", in->msg, sizeof in->msg)) {
-            logmsg(in, fmi3Error, "%s: %s", fn, in->msg);
-            return fmi3Error;
-        }
-    }
-    int parameters = 0;
-    for (size_t k = 0; k < nvr; k++) {
-        in->d.st.v[vr[k]] = reals ? reals[k] : (double)ints[k];
-        parameters |= swreg_variables[vr[k]].causality == SWREG_PARAMETER;
-    }
-    if (parameters) model_initialize(&in->d.st); /* parameters set before initialization define the start */
-    in->dirty = 1;
-    return fmi3OK;
+    if (nvr > 0 && PHASE == PH_TERMINATED) return wrong_state(in, fn);
+    return (fmi3Status)swreg_set(&in->core, fn, vr, nvr, type, reals, ints, PHASE == PH_STEP || PHASE == PH_EVENT,
+                                 "fmi3ExitInitializationMode");
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
@@ -520,12 +445,9 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
     INSTANCE(c);
     if (!FMUState) return fail(in, "fmi3GetFMUState: null argument");
-    Snapshot *s = (Snapshot *)*FMUState;
-    if (!s) {
-        s = (Snapshot *)malloc(sizeof(Snapshot));
-        if (!s) return fail(in, "fmi3GetFMUState: out of memory");
-    }
-    *s = in->d;
+    SwregSnapshot *s = *FMUState ? (SwregSnapshot *)*FMUState : (SwregSnapshot *)malloc(sizeof(SwregSnapshot));
+    if (!s) return fail(in, "fmi3GetFMUState: out of memory");
+    *s = in->core.d;
     *FMUState = s;
     return fmi3OK;
 }
@@ -533,11 +455,9 @@ fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
     INSTANCE(c);
     if (!FMUState) return fail(in, "fmi3SetFMUState: null FMU state");
-    if (((const Snapshot *)FMUState)->phase == PH_EVENT && !in->event_mode_used)
+    if (((const SwregSnapshot *)FMUState)->phase == PH_EVENT && !in->event_mode_used)
         return fail(in, "fmi3SetFMUState: the state was taken in Event Mode; this instance has eventModeUsed = false");
-    in->d = *(Snapshot *)FMUState;
-    in->dirty = 1;
-    return fmi3OK;
+    return (fmi3Status)swreg_restore(&in->core, "fmi3SetFMUState", (const SwregSnapshot *)FMUState);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
@@ -552,33 +472,26 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, siz
     INSTANCE(c);
     (void)FMUState;
     if (!size) return fail(in, "fmi3SerializedFMUStateSize: null argument");
-    *size = sizeof(SwregStateHeader) + sizeof(Snapshot);
+    *size = swreg_serialized_size();
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
     INSTANCE(c);
-    if (!FMUState || !serializedState) return fail(in, "fmi3SerializeFMUState: null argument");
-    if (size < sizeof(SwregStateHeader) + sizeof(Snapshot))
-        return fail(in, "fmi3SerializeFMUState: the buffer is smaller than fmi3SerializedFMUStateSize");
-    swreg_serialize(SWREG_STATE_MAGIC, FMUState, sizeof(Snapshot), (unsigned char *)serializedState);
-    return fmi3OK;
+    return (fmi3Status)swreg_serialize(&in->core, "fmi3SerializeFMUState", SWREG_STATE_MAGIC,
+                                       (const SwregSnapshot *)FMUState, (unsigned char *)serializedState, size);
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     INSTANCE(c);
-    Snapshot tmp;
-    if (!serializedState || !FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
-    if (swreg_deserialize(SWREG_STATE_MAGIC, (const unsigned char *)serializedState, size, &tmp, sizeof tmp, in->msg,
-                          sizeof in->msg)) {
-        logmsg(in, fmi3Error, "fmi3DeserializeFMUState: %s", in->msg);
+    SwregSnapshot tmp;
+    if (!FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
+    if (swreg_deserialize(&in->core, "fmi3DeserializeFMUState", SWREG_STATE_MAGIC,
+                          (const unsigned char *)serializedState, size, &tmp) != SWREG_OK)
         return fmi3Error;
-    }
-    if (tmp.phase < PH_INSTANTIATED || tmp.phase > PH_TERMINATED)
-        return fail(in, "fmi3DeserializeFMUState: the serialized state is corrupt");
     /* a non-NULL *FMUState is a state returned before by this FMU: overwrite it, else allocate one */
-    Snapshot *s = *FMUState ? (Snapshot *)*FMUState : (Snapshot *)malloc(sizeof(Snapshot));
+    SwregSnapshot *s = *FMUState ? (SwregSnapshot *)*FMUState : (SwregSnapshot *)malloc(sizeof(SwregSnapshot));
     if (!s) return fail(in, "fmi3DeserializeFMUState: out of memory");
     *s = tmp;
     *FMUState = s;
@@ -592,39 +505,23 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     INSTANCE(c);
     (void)noSetFMUStatePriorToCurrentPoint;
-    (void)currentCommunicationPoint;
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = current_time(in);
-    if (in->d.phase != PH_STEP) {
-        logmsg(in, fmi3Error, "fmi3DoStep is not allowed in the state %s%s", phase_name(in->d.phase),
-               in->d.phase == PH_EVENT ? " (call fmi3EnterStepMode first)"
-               : in->d.phase == PH_TERMINATED ? " (after fmi3Terminate)"
+    if (lastSuccessfulTime) *lastSuccessfulTime = swreg_time(&in->core);
+    if (PHASE != PH_STEP) {
+        logmsg(in, fmi3Error, "fmi3DoStep is not allowed in the state %s%s", phase_name(PHASE),
+               PHASE == PH_EVENT ? " (call fmi3EnterStepMode first)"
+               : PHASE == PH_TERMINATED ? " (after fmi3Terminate)"
                                                : " (call fmi3ExitInitializationMode first)");
         return fmi3Error;
     }
-    long long steps;
-    if (swreg_step_count(communicationStepSize, &steps, in->msg, sizeof in->msg)) {
-        logmsg(in, fmi3Discard, "%s", in->msg);
-        return fmi3Discard;
-    }
-    if (in->d.stop_defined) {
-        double end = in->d.t0 + (double)(in->d.st.samples + steps) * SWREG_TS;
-        double slack = 1e-9 * (fabs(in->d.stop) > 1.0 ? fabs(in->d.stop) : 1.0);
-        if (end > in->d.stop + slack) {
-            logmsg(in, fmi3Error, "fmi3DoStep: the step to t = %g s goes past the stop time %g s; step refused", end,
-                   in->d.stop);
-            return fmi3Error;
-        }
-    }
-    if (model_step(&in->d.st, steps, in->msg, sizeof in->msg)) {
-        logmsg(in, fmi3Discard, "%s", in->msg);
-        return fmi3Discard;
-    }
-    in->dirty = 1;
-    if (lastSuccessfulTime) *lastSuccessfulTime = current_time(in);
-    return fmi3OK;
+    int published;
+    fmi3Status status = (fmi3Status)swreg_do_step(&in->core, "fmi3DoStep", currentCommunicationPoint,
+                                                  communicationStepSize, &published);
+    if (lastSuccessfulTime) *lastSuccessfulTime = swreg_time(&in->core);
+    if (eventHandlingNeeded && status <= fmi3Warning) *eventHandlingNeeded = published ? fmi3False : fmi3True;
+    return status;
 }
 
 /* --- not provided (capability flags say so) ---------------------------------------------------- */

@@ -8,19 +8,40 @@
 #include <math.h>
 #include <stdio.h>
 
-/* The mode in force: sigma, or sigma_when_unset while sigma is 0 (when that names a mode). */
+/* The mode in force: sigma, or sigma_when_unset while sigma is 0 (when that names a mode); 0 when none.  The
+   values are compared as doubles first, so no out-of-range value is ever cast. */
 static inline int swreg_active_mode(const ModelState *st) {
-    int sigma = (int)st->v[VR_sigma];
-    int unset = (int)st->v[VR_sigma_when_unset];
-    if (sigma == 0 && unset >= 1 && unset <= N_MODES) return unset;
-    return sigma;
+    double sigma = st->v[VR_sigma], unset = st->v[VR_sigma_when_unset];
+    if (sigma >= 1 && sigma <= N_MODES) return (int)sigma;
+    if (sigma == 0 && unset >= 1 && unset <= N_MODES) return (int)unset;
+    return 0;
+}
+
+/* The reason no mode is in force (for the outputs' warning and the refused step). */
+static inline void swreg_no_mode(const ModelState *st, char *msg, size_t len) {
+    double sigma = st->v[VR_sigma];
+    if (sigma == 0)
+        snprintf(msg, len, "sigma = 0 (unset) and sigma_when_unset = 0 (off): no mode 1..%d is in force", N_MODES);
+    else
+        snprintf(msg, len, "sigma = %.17g is outside the modes 1..%d", sigma, N_MODES);
+}
+
+/* sigma may be set to 0 (unset) or a mode 1..N; every other input may hold any value (a step refuses
+   non-finite ones). */
+static inline int swreg_check_mode_input(int vr, double value, char *msg, size_t len) {
+    if (vr == VR_sigma && !(value >= 0 && value <= N_MODES)) {
+        snprintf(msg, len, "sigma = %.17g is outside 0..%d (0: unset, else a mode); the value is refused", value,
+                 N_MODES);
+        return 1;
+    }
+    return 0;
 }
 
 /* sigma_when_unset must be 0 (off) or a mode; every other parameter is an initial state and must be finite. */
 static inline int swreg_check_switched_parameter(int vr, double value, char *msg, size_t len) {
     if (vr == VR_sigma_when_unset) {
-        if (value < 0 || value > N_MODES) {
-            snprintf(msg, len, "sigma_when_unset = %d is outside 0..%d (0: off, else a mode)", (int)value, N_MODES);
+        if (!(value >= 0 && value <= N_MODES)) {
+            snprintf(msg, len, "sigma_when_unset = %.17g is outside 0..%d (0: off, else a mode)", value, N_MODES);
             return 1;
         }
         return 0;
@@ -32,11 +53,13 @@ static inline int swreg_check_switched_parameter(int vr, double value, char *msg
     return 0;
 }
 
-/* 0 when the mode in force is valid and every input of the group [first, first + count) is finite; else 1 with
-   the message of the refused step. */
+/* 0 when a mode is in force and every input of the group [first, first + count) is finite; else 1 with the
+   message of the refused step. */
 static inline int swreg_check_step(const ModelState *st, int mode, int first, int count, char *msg, size_t len) {
-    if (mode < 1 || mode > N_MODES) {
-        snprintf(msg, len, "sigma = %d is outside the modes 1..%d; step refused", (int)st->v[VR_sigma], N_MODES);
+    if (mode == 0) {
+        char why[200];
+        swreg_no_mode(st, why, sizeof why);
+        snprintf(msg, len, "%s; step refused", why);
         return 1;
     }
     for (int j = 0; j < count; j++) {

@@ -9,6 +9,8 @@
  * Matrices are row-major per mode, generated into model_data.c.
  */
 #include <math.h>
+#include <stdio.h>
+#include <string.h>
 
 #include "swreg_model.h"
 #include "swreg_switched.h"
@@ -18,20 +20,30 @@ int model_check_parameter(const ModelState *st, int vr, double value, char *msg,
     return swreg_check_switched_parameter(vr, value, msg, len);
 }
 
+int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
+    (void)st;
+    return swreg_check_mode_input(vr, value, msg, len);
+}
+
+const char *model_multi_sample_note(void) { return NULL; /* exact: the sampled plant with its input held */ }
+
 void model_initialize(ModelState *st) {
     for (int j = 0; j < NX; j++) st->s[j] = st->v[VR_x0 + j];
     for (int j = 0; j < NG; j++) st->s[NX + j] = st->v[VR_xg0 + j];
     st->samples = 0;
 }
 
-void model_outputs(ModelState *st) {
+int model_outputs(ModelState *st, char *msg, size_t len) {
     int i = swreg_active_mode(st);
     const double *x = st->s, *xg = st->s + NX;
+    st->v[VR_Ts] = SWREG_TS;
+    if (i == 0) {
+        for (int j = 0; j < NP; j++) st->v[VR_e + j] = st->v[VR_y + j] = st->v[VR_r + j] = 0.0;
+        swreg_no_mode(st, msg, len);
+        snprintf(msg + strlen(msg), len - strlen(msg), "; the outputs read 0");
+        return 1;
+    }
     for (int j = 0; j < NP; j++) {
-        if (i < 1 || i > N_MODES) {
-            st->v[VR_e + j] = st->v[VR_y + j] = st->v[VR_r + j] = NAN;
-            continue;
-        }
         const double *c = swreg_C + ((size_t)(i - 1) * NP + j) * NX;
         const double *eg = swreg_Eg + ((size_t)(i - 1) * NP + j) * NG;
         double y = 0.0, r = 0.0;
@@ -41,7 +53,7 @@ void model_outputs(ModelState *st) {
         st->v[VR_r + j] = r;
         st->v[VR_e + j] = r - y;
     }
-    st->v[VR_Ts] = SWREG_TS;
+    return 0;
 }
 
 int model_step(ModelState *st, long long steps, char *msg, size_t len) {

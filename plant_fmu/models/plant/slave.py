@@ -38,7 +38,7 @@ class SwregPlant(_base.SwitchedSlave):
         if 1 <= i <= self.n_modes:
             self.v[self.outputs] = (self.out[i - 1] @ self.s).tolist()
         else:
-            self.v[self.outputs] = [float("nan")] * (3 * self.p)
+            self.v[self.outputs] = self.no_mode(3 * self.p)
         self.v[self.slot["Ts"].start] = self.Ts
 
     def step(self, steps):

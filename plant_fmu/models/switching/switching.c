@@ -17,16 +17,28 @@ int model_check_parameter(const ModelState *st, int vr, double value, char *msg,
     return 1;
 }
 
+int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
+    (void)st;
+    (void)value;
+    snprintf(msg, len, "%s is not an input", swreg_variables[vr].name);
+    return 1;
+}
+
+const char *model_multi_sample_note(void) { return NULL; /* the table is read at the sample reached */ }
+
 void model_initialize(ModelState *st) {
     st->s[0] = 0.0;
     st->samples = 0;
 }
 
-void model_outputs(ModelState *st) {
-    long long k = st->samples < N_TABLE ? st->samples : N_TABLE - 1;
+int model_outputs(ModelState *st, char *msg, size_t len) {
+    (void)msg;
+    (void)len;
+    long long k = st->samples < 0 ? 0 : st->samples < N_TABLE ? st->samples : N_TABLE - 1;
     st->v[VR_sigma] = (double)swreg_table[k];
     st->v[VR_samples] = (double)N_TABLE;
     st->v[VR_Ts] = SWREG_TS;
+    return 0;
 }
 
 int model_step(ModelState *st, long long steps, char *msg, size_t len) {

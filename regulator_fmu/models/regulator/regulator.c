@@ -8,6 +8,8 @@
  * Matrices are row-major per mode, generated into model_data.c.
  */
 #include <math.h>
+#include <stdio.h>
+#include <string.h>
 
 #include "swreg_model.h"
 #include "swreg_switched.h"
@@ -17,19 +19,33 @@ int model_check_parameter(const ModelState *st, int vr, double value, char *msg,
     return swreg_check_switched_parameter(vr, value, msg, len);
 }
 
+int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
+    (void)st;
+    return swreg_check_mode_input(vr, value, msg, len);
+}
+
+const char *model_multi_sample_note(void) {
+    return "the error e and sigma are held over every controller update of the step (u is not fed back in "
+           "between); a loop closed at k*Ts, k >= 2, is another controller than the certified one, which is "
+           "designed for communication at every sample Ts";
+}
+
 void model_initialize(ModelState *st) {
     for (int j = 0; j < NR; j++) st->s[j] = st->v[VR_xr0 + j];
     st->samples = 0;
 }
 
-void model_outputs(ModelState *st) {
+int model_outputs(ModelState *st, char *msg, size_t len) {
     int i = swreg_active_mode(st);
     const double *xr = st->s, *e = st->v + VR_e;
+    st->v[VR_Ts] = SWREG_TS;
+    if (i == 0) {
+        for (int j = 0; j < NU; j++) st->v[VR_u + j] = 0.0;
+        swreg_no_mode(st, msg, len);
+        snprintf(msg + strlen(msg), len - strlen(msg), "; the outputs read 0");
+        return 1;
+    }
     for (int j = 0; j < NU; j++) {
-        if (i < 1 || i > N_MODES) {
-            st->v[VR_u + j] = NAN;
-            continue;
-        }
         const double *l = swreg_L + ((size_t)(i - 1) * NU + j) * NR;
         const double *kk = swreg_K + ((size_t)(i - 1) * NU + j) * NP;
         double acc = 0.0;
@@ -37,7 +53,7 @@ void model_outputs(ModelState *st) {
         for (int c = 0; c < NP; c++) acc += kk[c] * e[c];
         st->v[VR_u + j] = acc;
     }
-    st->v[VR_Ts] = SWREG_TS;
+    return 0;
 }
 
 int model_step(ModelState *st, long long steps, char *msg, size_t len) {

@@ -14,6 +14,10 @@ _base = importlib.import_module(__name__.rsplit("_", 1)[0] + "_base")
 
 
 class SwregRegulator(_base.SwitchedSlave):
+    multi_sample_note = ("the error e and sigma are held over every controller update of the step (u is not fed "
+                         "back in between); a loop closed at k*Ts, k >= 2, is another controller than the certified "
+                         "one, which is designed for communication at every sample Ts")
+
     def setup(self, data):
         self.n_modes = len(data["modes"])
         self.N = [np.array(md["N"], dtype=float) for md in data["modes"]]
@@ -33,7 +37,7 @@ class SwregRegulator(_base.SwitchedSlave):
             u = self.L[i - 1] @ self.s
             self.put("u", u + self.K[i - 1] @ np.array(self.values("e")) if self.feedthrough else u)
         else:
-            self.put("u", [float("nan")] * self.m)
+            self.put("u", self.no_mode(self.m))
         self.v[self.slot["Ts"].start] = self.Ts
 
     def step(self, steps):
