@@ -61,6 +61,11 @@ static void emit(void *owner, SwregStatus status, const char *text) {
     in->cb.logger(in->cb.componentEnvironment, in->name, (fmi2Status)status, category_of((fmi2Status)status), safe);
 }
 
+static void *alloc(void *owner, size_t size) { return ((Instance *)owner)->cb.allocateMemory(1, size); }
+static void release(void *owner, void *p) { ((Instance *)owner)->cb.freeMemory(p); }
+
+static const SwregAdapter adapter = {N_PHASES, 0, -1, "Real", "Integer", emit, alloc, release};
+
 static fmi2Status fail(Instance *in, const char *text) {
     return (fmi2Status)swreg_log(&in->core, SWREG_ERROR, "%s", text);
 }
@@ -142,16 +147,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->name = copy;
     memcpy(in->name, instanceName, len);
     in->logging_on = loggingOn ? 1 : 0;
-    swreg_core_init(&in->core, emit, in, N_PHASES, 0, -1, "Real", "Integer");
+    swreg_core_init(&in->core, &adapter, in);
     return in;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (!in) return;
-    fmi2CallbackFreeMemory release = in->cb.freeMemory;
-    release(in->name);
-    release(in);
+    fmi2CallbackFreeMemory free_memory = in->cb.freeMemory;
+    free_memory(in->name);
+    free_memory(in);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
@@ -251,58 +256,41 @@ NO_TYPE(fmi2SetString, const fmi2String, "String")
 
 /* --- FMU state -------------------------------------------------------------------------------- */
 
+#define CORE(call) return (fmi2Status)(call)
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     INSTANCE(c);
-    if (!FMUstate) return fail(in, "fmi2GetFMUstate: null argument");
-    SwregSnapshot *s = *FMUstate ? (SwregSnapshot *)*FMUstate
-                                 : (SwregSnapshot *)in->cb.allocateMemory(1, sizeof(SwregSnapshot));
-    if (!s) return fail(in, "fmi2GetFMUstate: out of memory");
-    *s = in->core.d;
-    *FMUstate = s;
-    return fmi2OK;
+    CORE(swreg_get_state(&in->core, "fmi2GetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     INSTANCE(c);
-    if (!FMUstate) return fail(in, "fmi2SetFMUstate: null FMU state");
-    return (fmi2Status)swreg_restore(&in->core, "fmi2SetFMUstate", (const SwregSnapshot *)FMUstate);
+    CORE(swreg_restore(&in->core, "fmi2SetFMUstate", FMUstate));
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     INSTANCE(c);
-    if (!FMUstate || !*FMUstate) return fmi2OK;
-    in->cb.freeMemory(*FMUstate);
-    *FMUstate = NULL;
-    return fmi2OK;
+    CORE(swreg_free_state(&in->core, FMUstate));
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     INSTANCE(c);
     (void)FMUstate;
-    if (!size) return fail(in, "fmi2SerializedFMUstateSize: null argument");
-    *size = swreg_serialized_size();
-    return fmi2OK;
+    CORE(swreg_serialized_size(&in->core, "fmi2SerializedFMUstateSize", size));
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     INSTANCE(c);
-    return (fmi2Status)swreg_serialize(&in->core, "fmi2SerializeFMUstate", SWREG_STATE_MAGIC,
-                                       (const SwregSnapshot *)FMUstate, (unsigned char *)serializedState, size);
+    CORE(swreg_serialize(&in->core, "fmi2SerializeFMUstate", SWREG_STATE_MAGIC, FMUstate,
+                         (unsigned char *)serializedState, size));
 }
 
+/* FMI 2.0 gives *FMUstate as an output only: a new state is always allocated */
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     INSTANCE(c);
-    SwregSnapshot tmp;
-    if (!FMUstate) return fail(in, "fmi2DeSerializeFMUstate: null argument");
-    if (swreg_deserialize(&in->core, "fmi2DeSerializeFMUstate", SWREG_STATE_MAGIC,
-                          (const unsigned char *)serializedState, size, &tmp) != SWREG_OK)
-        return fmi2Error;
-    SwregSnapshot *s = (SwregSnapshot *)in->cb.allocateMemory(1, sizeof(SwregSnapshot));
-    if (!s) return fail(in, "fmi2DeSerializeFMUstate: out of memory");
-    *s = tmp;
-    *FMUstate = s;
-    return fmi2OK;
+    CORE(swreg_deserialize(&in->core, "fmi2DeSerializeFMUstate", SWREG_STATE_MAGIC,
+                           (const unsigned char *)serializedState, size, FMUstate, 0));
 }
 
 /* --- not provided (capability flags say so) ---------------------------------------------------- */

@@ -85,6 +85,18 @@ static void emit(void *owner, SwregStatus status, const char *text) {
 
 #define logmsg(in, status, ...) ((fmi3Status)swreg_log(&(in)->core, (SwregStatus)(status), __VA_ARGS__))
 
+static void *alloc(void *owner, size_t size) {
+    (void)owner;
+    return malloc(size);
+}
+
+static void release(void *owner, void *p) {
+    (void)owner;
+    free(p);
+}
+
+static const SwregAdapter adapter = {N_PHASES, VR_OFFSET, (int)VR_TIME, "Float64", "Int32", emit, alloc, release};
+
 static fmi3Status fail(Instance *in, const char *text) {
     logmsg(in, fmi3Error, "%s", text);
     return fmi3Error;
@@ -196,7 +208,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     in->log = logMessage;
     in->categories = loggingOn ? CAT_ALL : 0;
     in->event_mode_used = eventModeUsed ? 1 : 0;
-    swreg_core_init(&in->core, emit, in, N_PHASES, VR_OFFSET, (int)VR_TIME, "Float64", "Int32");
+    swreg_core_init(&in->core, &adapter, in);
     in->core.hold_discrete = in->event_mode_used; /* discrete outputs change in Event Mode only */
     return in;
 }
@@ -442,60 +454,43 @@ fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nv
 
 /* --- FMU state -------------------------------------------------------------------------------- */
 
+#define CORE(call) return (fmi3Status)(call)
+
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
     INSTANCE(c);
-    if (!FMUState) return fail(in, "fmi3GetFMUState: null argument");
-    SwregSnapshot *s = *FMUState ? (SwregSnapshot *)*FMUState : (SwregSnapshot *)malloc(sizeof(SwregSnapshot));
-    if (!s) return fail(in, "fmi3GetFMUState: out of memory");
-    *s = in->core.d;
-    *FMUState = s;
-    return fmi3OK;
+    CORE(swreg_get_state(&in->core, "fmi3GetFMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState FMUState) {
     INSTANCE(c);
-    if (!FMUState) return fail(in, "fmi3SetFMUState: null FMU state");
-    if (((const SwregSnapshot *)FMUState)->phase == PH_EVENT && !in->event_mode_used)
+    if (FMUState && ((const SwregSnapshot *)FMUState)->phase == PH_EVENT && !in->event_mode_used)
         return fail(in, "fmi3SetFMUState: the state was taken in Event Mode; this instance has eventModeUsed = false");
-    return (fmi3Status)swreg_restore(&in->core, "fmi3SetFMUState", (const SwregSnapshot *)FMUState);
+    CORE(swreg_restore(&in->core, "fmi3SetFMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *FMUState) {
     INSTANCE(c);
-    if (!FMUState || !*FMUState) return fmi3OK;
-    free(*FMUState);
-    *FMUState = NULL;
-    return fmi3OK;
+    CORE(swreg_free_state(&in->core, FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState FMUState, size_t *size) {
     INSTANCE(c);
     (void)FMUState;
-    if (!size) return fail(in, "fmi3SerializedFMUStateSize: null argument");
-    *size = swreg_serialized_size();
-    return fmi3OK;
+    CORE(swreg_serialized_size(&in->core, "fmi3SerializedFMUStateSize", size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
     INSTANCE(c);
-    return (fmi3Status)swreg_serialize(&in->core, "fmi3SerializeFMUState", SWREG_STATE_MAGIC,
-                                       (const SwregSnapshot *)FMUState, (unsigned char *)serializedState, size);
+    CORE(swreg_serialize(&in->core, "fmi3SerializeFMUState", SWREG_STATE_MAGIC, FMUState,
+                         (unsigned char *)serializedState, size));
 }
 
+/* a non-NULL *FMUState is a state returned before by this FMU (FMI 3.0): it is overwritten */
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     INSTANCE(c);
-    SwregSnapshot tmp;
-    if (!FMUState) return fail(in, "fmi3DeserializeFMUState: null argument");
-    if (swreg_deserialize(&in->core, "fmi3DeserializeFMUState", SWREG_STATE_MAGIC,
-                          (const unsigned char *)serializedState, size, &tmp) != SWREG_OK)
-        return fmi3Error;
-    /* a non-NULL *FMUState is a state returned before by this FMU: overwrite it, else allocate one */
-    SwregSnapshot *s = *FMUState ? (SwregSnapshot *)*FMUState : (SwregSnapshot *)malloc(sizeof(SwregSnapshot));
-    if (!s) return fail(in, "fmi3DeserializeFMUState: out of memory");
-    *s = tmp;
-    *FMUState = s;
-    return fmi3OK;
+    CORE(swreg_deserialize(&in->core, "fmi3DeserializeFMUState", SWREG_STATE_MAGIC,
+                           (const unsigned char *)serializedState, size, FMUState, 1));
 }
 
 /* --- stepping --------------------------------------------------------------------------------- */

@@ -28,16 +28,17 @@ static uint64_t checksum(const unsigned char *p, size_t n) {
     return h;
 }
 
-void swreg_core_init(SwregCore *c, SwregLogger log, void *owner, int n_phases, unsigned vr_offset, int time_vr,
-                     const char *real_name, const char *integer_name) {
+void swreg_core_init(SwregCore *c, const SwregAdapter *a, void *owner) {
     memset(c, 0, sizeof *c);
-    c->log = log;
+    c->log = a->log;
+    c->alloc = a->alloc;
+    c->release = a->release;
     c->owner = owner;
-    c->n_phases = n_phases;
-    c->vr_offset = vr_offset;
-    c->time_vr = time_vr;
-    c->type_name[SWREG_REAL] = real_name;
-    c->type_name[SWREG_INTEGER] = integer_name;
+    c->n_phases = a->n_phases;
+    c->vr_offset = a->vr_offset;
+    c->time_vr = a->time_vr;
+    c->type_name[SWREG_REAL] = a->real_name;
+    c->type_name[SWREG_INTEGER] = a->integer_name;
     swreg_reset(c);
 }
 
@@ -276,48 +277,75 @@ SwregStatus swreg_check_snapshot(SwregCore *c, const char *fn, const SwregSnapsh
     return SWREG_OK;
 }
 
-SwregStatus swreg_restore(SwregCore *c, const char *fn, const SwregSnapshot *s) {
-    if (swreg_check_snapshot(c, fn, s) != SWREG_OK) return SWREG_ERROR;
-    c->d = *s;
+SwregStatus swreg_restore(SwregCore *c, const char *fn, const void *state) {
+    if (!state) return swreg_log(c, SWREG_ERROR, "%s: null FMU state", fn);
+    if (swreg_check_snapshot(c, fn, (const SwregSnapshot *)state) != SWREG_OK) return SWREG_ERROR;
+    c->d = *(const SwregSnapshot *)state;
     c->dirty = 1;
     return SWREG_OK;
 }
 
-size_t swreg_serialized_size(void) { return sizeof(SwregStateHeader) + sizeof(SwregSnapshot); }
+SwregStatus swreg_get_state(SwregCore *c, const char *fn, void **state) {
+    if (!state) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
+    SwregSnapshot *s = *state ? (SwregSnapshot *)*state : (SwregSnapshot *)c->alloc(c->owner, sizeof *s);
+    if (!s) return swreg_log(c, SWREG_ERROR, "%s: out of memory", fn);
+    *s = c->d;
+    *state = s;
+    return SWREG_OK;
+}
 
-SwregStatus swreg_serialize(SwregCore *c, const char *fn, unsigned magic, const SwregSnapshot *s, unsigned char *out,
+SwregStatus swreg_free_state(SwregCore *c, void **state) {
+    if (state && *state) {
+        c->release(c->owner, *state);
+        *state = NULL;
+    }
+    return SWREG_OK;
+}
+
+SwregStatus swreg_serialized_size(SwregCore *c, const char *fn, size_t *size) {
+    if (!size) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
+    *size = sizeof(SwregStateHeader) + sizeof(SwregSnapshot);
+    return SWREG_OK;
+}
+
+SwregStatus swreg_serialize(SwregCore *c, const char *fn, unsigned magic, const void *state, unsigned char *out,
                             size_t size) {
     SwregStateHeader h;
-    if (!s || !out) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
-    if (size < swreg_serialized_size())
-        return swreg_log(c, SWREG_ERROR, "%s: the buffer of %zu bytes is smaller than the serialized size %zu", fn,
-                         size, swreg_serialized_size());
+    const size_t need = sizeof h + sizeof(SwregSnapshot);
+    if (!state || !out) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
+    if (size < need)
+        return swreg_log(c, SWREG_ERROR, "%s: the buffer of %lu bytes is smaller than the serialized size %lu", fn,
+                         (unsigned long)size, (unsigned long)need);
     memset(&h, 0, sizeof h);
     h.magic = magic;
     h.size = (uint32_t)sizeof(SwregSnapshot);
     strncpy(h.guid, MODEL_GUID, sizeof h.guid - 1);
-    memcpy(out + sizeof h, s, sizeof *s);
-    h.checksum = checksum(out + sizeof h, sizeof *s);
+    memcpy(out + sizeof h, state, sizeof(SwregSnapshot));
+    h.checksum = checksum(out + sizeof h, sizeof(SwregSnapshot));
     memcpy(out, &h, sizeof h);
     return SWREG_OK;
 }
 
 SwregStatus swreg_deserialize(SwregCore *c, const char *fn, unsigned magic, const unsigned char *in, size_t size,
-                              SwregSnapshot *out) {
+                              void **state, int reuse) {
     SwregStateHeader h;
-    if (!in || !out) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
-    if (size != swreg_serialized_size())
-        return swreg_log(c, SWREG_ERROR, "%s: the serialized state has %zu bytes, not %zu", fn, size,
-                         swreg_serialized_size());
+    SwregSnapshot tmp;
+    const size_t need = sizeof h + sizeof tmp;
+    if (!in || !state) return swreg_log(c, SWREG_ERROR, "%s: null argument", fn);
+    if (size != need)
+        return swreg_log(c, SWREG_ERROR, "%s: the serialized state has %lu bytes, not %lu", fn, (unsigned long)size,
+                         (unsigned long)need);
     memcpy(&h, in, sizeof h);
-    if (h.magic != magic || h.size != sizeof(SwregSnapshot) || memchr(h.guid, 0, sizeof h.guid) == NULL ||
+    if (h.magic != magic || h.size != sizeof tmp || memchr(h.guid, 0, sizeof h.guid) == NULL ||
         strcmp(h.guid, MODEL_GUID) != 0)
         return swreg_log(c, SWREG_ERROR, "%s: the serialized state is not a state of this FMU", fn);
-    if (h.checksum != checksum(in + sizeof h, sizeof(SwregSnapshot)))
+    if (h.checksum != checksum(in + sizeof h, sizeof tmp))
         return swreg_log(c, SWREG_ERROR, "%s: the serialized state is corrupt (checksum mismatch)", fn);
-    SwregSnapshot tmp;
     memcpy(&tmp, in + sizeof h, sizeof tmp);
     if (swreg_check_snapshot(c, fn, &tmp) != SWREG_OK) return SWREG_ERROR;
-    *out = tmp;
+    SwregSnapshot *s = reuse && *state ? (SwregSnapshot *)*state : (SwregSnapshot *)c->alloc(c->owner, sizeof *s);
+    if (!s) return swreg_log(c, SWREG_ERROR, "%s: out of memory", fn);
+    *s = tmp;
+    *state = s;
     return SWREG_OK;
 }

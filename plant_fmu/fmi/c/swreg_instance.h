@@ -27,6 +27,9 @@ typedef enum { SWREG_OK = 0, SWREG_WARNING = 1, SWREG_DISCARD = 2, SWREG_ERROR =
 #define SWREG_GRID_TOL 1e-9
 
 typedef void (*SwregLogger)(void *owner, SwregStatus status, const char *text);
+/* The adapter's memory functions (FMI 2.0: the importer's callbacks; FMI 3.0: malloc and free). */
+typedef void *(*SwregAlloc)(void *owner, size_t size);
+typedef void (*SwregFree)(void *owner, void *p);
 
 /* What an FMU state holds: everything get/set/serialize must restore. */
 typedef struct {
@@ -50,14 +53,26 @@ typedef struct {
     unsigned vr_offset;      /* value reference of the first model variable */
     const char *type_name[2]; /* "Real"/"Integer" or "Float64"/"Int32" */
     SwregLogger log;
+    SwregAlloc alloc;
+    SwregFree release;
     void *owner;
     char note[256];
     char msg[512];
 } SwregCore;
 
-/* Set up a core (zeroed first): the logger and its owner, the adapter's conventions, then the start values. */
-SWREG_INTERNAL void swreg_core_init(SwregCore *c, SwregLogger log, void *owner, int n_phases, unsigned vr_offset,
-                                    int time_vr, const char *real_name, const char *integer_name);
+/* What an adapter gives its core: its conventions and its callbacks. */
+typedef struct {
+    int n_phases;
+    unsigned vr_offset;
+    int time_vr;
+    const char *real_name, *integer_name;
+    SwregLogger log;
+    SwregAlloc alloc;
+    SwregFree release;
+} SwregAdapter;
+
+/* Set up a core (zeroed first) for `owner` with the adapter's conventions, then the start values. */
+SWREG_INTERNAL void swreg_core_init(SwregCore *c, const SwregAdapter *a, void *owner);
 
 /* Every variable back to its start value, the internal state from the parameters, counters to 0; phase 0. */
 SWREG_INTERNAL void swreg_reset(SwregCore *c);
@@ -93,13 +108,18 @@ SWREG_INTERNAL void swreg_publish(SwregCore *c);
 
 /* FMU state: validate a snapshot as a set would; restore one (validated; refused snapshots change nothing). */
 SWREG_INTERNAL SwregStatus swreg_check_snapshot(SwregCore *c, const char *fn, const SwregSnapshot *s);
-SWREG_INTERNAL SwregStatus swreg_restore(SwregCore *c, const char *fn, const SwregSnapshot *s);
+SWREG_INTERNAL SwregStatus swreg_restore(SwregCore *c, const char *fn, const void *state);
 
-/* Serialized FMU state: header (magic, size, GUID, checksum of the payload) and the snapshot. */
-SWREG_INTERNAL size_t swreg_serialized_size(void);
-SWREG_INTERNAL SwregStatus swreg_serialize(SwregCore *c, const char *fn, unsigned magic, const SwregSnapshot *s,
+/* fmiGetFMUstate (into *state, allocated when NULL) and fmiFreeFMUstate. */
+SWREG_INTERNAL SwregStatus swreg_get_state(SwregCore *c, const char *fn, void **state);
+SWREG_INTERNAL SwregStatus swreg_free_state(SwregCore *c, void **state);
+
+/* Serialized FMU state: header (magic, size, GUID, checksum of the payload) and the snapshot.  Deserialize
+   validates everything and writes a new state into *state (reusing *state when `reuse` and it is not NULL). */
+SWREG_INTERNAL SwregStatus swreg_serialized_size(SwregCore *c, const char *fn, size_t *size);
+SWREG_INTERNAL SwregStatus swreg_serialize(SwregCore *c, const char *fn, unsigned magic, const void *state,
                                            unsigned char *out, size_t size);
 SWREG_INTERNAL SwregStatus swreg_deserialize(SwregCore *c, const char *fn, unsigned magic, const unsigned char *in,
-                                             size_t size, SwregSnapshot *out);
+                                             size_t size, void **state, int reuse);
 
 #endif
