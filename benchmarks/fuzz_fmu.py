@@ -115,7 +115,7 @@ def main(argv=None):
             print("the C compiler has no AddressSanitizer/UBSan runtime; nothing fuzzed")
             return 77
         fmus = [Path(f) for f in args.fmu] or build_default_fmus(tmp)
-        per_run = max(1, args.calls // (len(fmus) * args.seeds))
+        per_run = max(1, -(-args.calls // (len(fmus) * args.seeds)))  # rounded up: at least --calls in all
         print(f"{'FMU':<24} {'FMI':>4} {'calls':>9} {'ok':>8} {'warning':>8} {'error':>8} {'fatal':>6} "
               f"{'crashes':>8} {'sanitizer':>9}")
         total = {"calls": 0, "crashes": 0, "reports": 0, "fatal": 0}

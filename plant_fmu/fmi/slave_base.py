@@ -16,7 +16,8 @@ no-op, at most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of
 k >= 2 samples logs its note once), but pythonfmu gives a slave only OK or
 ``fmi2Discard`` for a step, and OK for a get or a set: a refused step is
 ``fmi2Discard`` (logged as an error), a refused *set* is logged as an error and
-the value ignored, and outputs read with no mode in force are 0 with a
+the value ignored (a sigma outside 0..N is kept, logged as an error, so that
+the next step is refused), and outputs read with no mode in force are 0 with a
 warning in the log.
 
 At build time this module is copied into the FMU as
@@ -142,11 +143,10 @@ class SwregSlave(Fmi2Slave):
         if self.inputs_of[type_name].issuperset(vrs):  # the fast path: inputs only
             v = self.v
             for vr, value in zip(vrs, values):
+                v[vr] = value
                 msg = self.check_input(vr, value) if type_name == "Integer" else None
-                if msg is None:
-                    v[vr] = value
-                else:
-                    self._refuse_set(msg)
+                if msg is not None:  # kept, so that the next step is refused (pythonfmu cannot refuse a set)
+                    self.log(msg, Fmi2Status.error)
             self.dirty = True
             return
         try:
@@ -309,7 +309,7 @@ class SwitchedSlave(SwregSlave):
 
     def check_input(self, vr, value):
         if vr == self.vr_sigma and not 0 <= value <= self.n_modes:
-            return f"sigma = {value} is outside 0..{self.n_modes} (0: unset, else a mode); the value is refused"
+            return f"sigma = {value} is outside 0..{self.n_modes} (0: unset, else a mode); the next step is refused"
         return None
 
     def no_mode(self, count):

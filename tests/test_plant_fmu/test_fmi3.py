@@ -199,11 +199,6 @@ def test_master_refuses_mixed_versions_and_unknown_coupling(fmus2, fmus3):
         cosimulate(*fmus3[:2], [1, 1], coupling="gauss-seidel")
 
 
-def test_master_reports_fmu_messages(fmus3):
-    with pytest.raises(SimulationError, match=r"at sample 2.*sigma = 3 is outside the modes 1\.\.2"):
-        cosimulate(fmus3[0], fmus3[1], [1, 1, 3, 1])
-
-
 def test_event_mode_calling_sequence_is_the_standard_one(fmus3, example_spec, monkeypatch):
     """The FMI 3.0 calls of two samples, in order, through fmpy's wrappers (no fast path): each sample enters
     Event Mode (after initialization it is in it), sets sigma, exchanges e and u, updates the discrete states,
@@ -256,39 +251,6 @@ def test_event_mode_calling_sequence_is_the_standard_one(fmus3, example_spec, mo
 
 
 # --- faults ---------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("h", [0.15, 0.0, -0.1, float("nan"), float("inf")])
-@pytest.mark.parametrize("which", [0, 1])
-def test_fault_bad_step_size_is_discard(fmus3, which, h):
-    inst = _open(fmus3[which], event_mode=False)
-    try:
-        for _ in range(3):
-            assert _status(inst.fmu.doStep, 0.0, h) == 2
-        assert _logged(inst, "DISCARD", "not a positive multiple of the sampling time")
-        inst.fmu.doStep(0.0, 0.1)
-    finally:
-        inst.close()
-
-
-@pytest.mark.parametrize("which", [0, 1])
-def test_fault_sigma_outside_modes_and_nan_input_are_discard(fmus3, which):
-    inst = _open(fmus3[which])
-    var = "u[2]" if which == 0 else "e[1]"
-    try:
-        f = inst.fmu
-        f.setInt32(inst.refs(["sigma"]), [3])
-        f.enterStepMode()
-        assert _status(f.doStep, 0.0, 0.1) == 2
-        assert _logged(inst, "DISCARD", "sigma = 3 is outside the modes 1..2")
-        f.setInt32(inst.refs(["sigma"]), [1])  # inputs may be set in Step Mode
-        f.setFloat64(inst.refs([var]), [float("nan")])
-        assert _status(f.doStep, 0.0, 0.1) == 2
-        assert _logged(inst, "DISCARD", f"non-finite input {var} = nan")
-        f.setFloat64(inst.refs([var]), [0.0])
-        f.doStep(0.0, 0.1)
-    finally:
-        inst.close()
-
 
 def test_fault_wrong_state_and_not_settable_are_error(fmus3):
     inst = _open(fmus3[0])
@@ -364,11 +326,14 @@ def test_logging_off_means_no_log_calls(fmus3):
     try:
         f.enterInitializationMode()
         f.exitInitializationMode()
-        assert _status(f.doStep, 0.0, 0.15) == 2
+        assert _status(f.doStep, 0.0, 0.15) == 3
         assert log == []  # FMI 3.0: with loggingOn = false the FMU must not call logMessage
-        f.setDebugLogging(True, ["logStatusDiscard"])
-        assert _status(f.doStep, 0.0, 0.15) == 2
-        assert len(log) == 1 and log[0][2] == b"logStatusDiscard"
+        f.setDebugLogging(True, ["logStatusWarning"])
+        assert _status(f.doStep, 0.0, 0.15) == 3
+        assert log == []  # the category of the refusal (logStatusError) is still off
+        f.setDebugLogging(True, ["logStatusError"])
+        assert _status(f.doStep, 0.0, 0.15) == 3
+        assert len(log) == 1 and log[0][2] == b"logStatusError"
     finally:
         f.terminate()
         f.freeInstance()
@@ -376,45 +341,6 @@ def test_logging_off_means_no_log_calls(fmus3):
 
 
 # --- FMU state, instances, switching FMU ----------------------------------------------------------
-
-@pytest.mark.parametrize("event_mode", [True, False])
-def test_state_round_trip(fmus3, event_mode):
-    inst = _open(fmus3[0], event_mode=event_mode)
-    try:
-        f = inst.fmu
-        e_ref = inst.refs(["e[1]", "e[2]", "y[1]"])
-        if event_mode:
-            f.enterStepMode()
-        f.setFloat64(inst.refs(["u[1]"]), [0.5])
-        for k in range(5):
-            f.doStep(0.1 * k, 0.1)
-        state = f.getFMUState()
-        blob = f.serializeFMUState(state)
-        later = []
-        for k in range(5, 9):
-            f.doStep(0.1 * k, 0.1)
-            later.append(f.getFloat64(e_ref))
-        f.setFMUState(state)
-        again = []
-        for k in range(5, 9):
-            f.doStep(0.1 * k, 0.1)
-            again.append(f.getFloat64(e_ref))
-        assert again == later
-        restored = f.deserializeFMUState(blob)
-        f.setFMUState(restored)
-        assert f.getFloat64([inst.vr["time"]]) == [pytest.approx(0.5)]
-        f.doStep(0.5, 0.1)
-        assert f.getFloat64(e_ref) == later[0]
-        assert _status(f.deserializeFMUState, blob[:-1]) == 3
-        f.freeFMUState(state)
-        f.freeFMUState(restored)
-        f.reset()
-        f.enterInitializationMode(startTime=0.0)
-        f.exitInitializationMode()
-        assert f.getFloat64(inst.refs(["e[1]", "e[2]"])) == [1.0, -0.5]
-    finally:
-        inst.close()
-
 
 def test_many_instances_of_two_designs_interleaved_in_event_mode(tmp_path, example_spec, example_design):
     from helpers.systems import random_solvable_spec
@@ -458,6 +384,52 @@ def test_many_instances_of_two_designs_interleaved_in_event_mode(tmp_path, examp
     for spec, design, _, _, x0, sigma, got in runs:
         ref = simulate_closed_loop(spec, design, sigma, x0=x0)
         np.testing.assert_allclose(np.array(got), ref.e, rtol=0, atol=TOL)
+
+
+def test_value_references_are_positions_and_sample_held_outputs_are_continuous(fmus3):
+    """FMI 3.0 value references equal the 1-based positions in ModelVariables (time included), so that a reading
+    of ``dependencies`` as 1-based indices (OMSimulator's) agrees; Float64 outputs, which change at every
+    fmi3DoStep, are continuous (FMI 3.0.2: a discrete variable "may only change in Event Mode" when Event Mode is
+    used); the Int32 sigma stays discrete."""
+    from fmpy import read_model_description
+
+    for path in fmus3:
+        md = read_model_description(str(path))
+        assert [v.valueReference for v in md.modelVariables] == list(range(1, len(md.modelVariables) + 1))
+        assert md.modelVariables[0].name == "time"
+        for v in md.modelVariables:
+            if v.causality == "output":
+                assert v.variability == ("continuous" if v.type == "Float64" else "discrete"), v.name
+        position = {v.name: k + 1 for k, v in enumerate(md.modelVariables)}
+        for o in md.outputs:
+            assert o.variable.valueReference == position[o.variable.name]
+            assert [d.valueReference for d in o.dependencies] == [position[d.name] for d in o.dependencies]
+
+
+def test_switching_fmu_in_event_mode_changes_sigma_in_event_mode_only(fmus3, example_spec):
+    """With eventModeUsed, the discrete output sigma keeps its value across fmi3DoStep; the step answers
+    eventHandlingNeeded = true, and fmi3UpdateDiscreteStates in Event Mode publishes the new value."""
+    inst = _open(fmus3[2], event_mode=True)
+    try:
+        f, ref = inst.fmu, inst.refs(["sigma"])
+        sigma = list(example_spec.experiment.sigma)
+        seen, events = [f.getInt32(ref)[0]], []
+        f.enterStepMode()
+        for k in range(len(sigma) + 2):
+            held = f.getInt32(ref)[0]
+            event = f.doStep(0.1 * k, 0.1)[0]
+            assert f.getInt32(ref)[0] == held  # no change in Step Mode
+            if event:
+                events.append(k + 1)
+                f.enterEventMode()
+                f.updateDiscreteStates()
+                f.enterStepMode()
+            seen.append(f.getInt32(ref)[0])
+        changes = [k for k in range(1, len(sigma)) if sigma[k] != sigma[k - 1]]
+        assert events == changes and seen[:len(sigma)] == sigma
+        assert not [m for s, m in inst.log if s != "OK"]
+    finally:
+        inst.close()
 
 
 def test_switching_fmu(fmus3, example_spec):
@@ -579,25 +551,6 @@ def test_libcosim_refuses_fmi3_fmus_instead_of_crashing(fmus3):
         run_fmus_libcosim(*fmus3, 10, 0.1, 2, 3)
 
 
-def test_multi_sample_step_holds_inputs(fmus3, example_spec):
-    """One fmi3DoStep of 3 Ts = three samples with u and sigma held (inputs set in Step Mode)."""
-    inst = _open(fmus3[0], event_mode=False)
-    try:
-        f = inst.fmu
-        u = [0.3, -0.2, 0.1]
-        f.setFloat64(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
-        f.setInt32(inst.refs(["sigma"]), [2])
-        assert f.doStep(0.0, 0.3)[3] == pytest.approx(0.3)
-        mo = example_spec.mode(2)
-        x, xg = example_spec.initial_state()[:2]
-        for _ in range(3):
-            x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
-        np.testing.assert_allclose(f.getFloat64(inst.refs(["e[1]", "e[2]"])), mo.Eg @ xg - mo.C @ x, rtol=0,
-                                   atol=1e-13)
-    finally:
-        inst.close()
-
-
 def test_event_mode_state_cannot_go_to_a_step_mode_only_instance(fmus3):
     a, b = _open(fmus3[1], "a"), _open(fmus3[1], "b", event_mode=False)
     try:
@@ -628,3 +581,17 @@ def test_c_host_in_event_mode_equals_numpy(tmp_path, fmus3, example_spec, exampl
     assert rows.shape == (80, 3) and list(rows[:, 0]) == list(range(80))
     ref = simulate_closed_loop(example_spec, example_design, sigma)
     np.testing.assert_allclose(rows[:, 1:], ref.e, rtol=0, atol=TOL)
+
+
+def test_fuzz_short_under_sanitizers(fmus2, fmus3, tmp_path):
+    """benchmarks/fuzz_fmu.py, short (about 1e4 calls): the FMUs' sources under ASan and UBSan, random calls and
+    mutated serialized states; no crash, no sanitizer report, no fmi*Fatal."""
+    script = Path(__file__).parents[2] / "benchmarks" / "fuzz_fmu.py"
+    fmus = [fmus2[0], fmus3[1], fmus3[2]]
+    r = subprocess.run([sys.executable, str(script), "--calls", "10000", "--seeds", "1"] +
+                       [f"--fmu={p}" for p in fmus], capture_output=True, text=True, timeout=600)
+    if r.returncode == 77:
+        pytest.skip("the C compiler has no sanitizer runtimes")
+    assert r.returncode == 0, r.stdout + r.stderr
+    total = r.stdout.strip().splitlines()[-1].split()
+    assert total[0] == "total" and int(total[1]) >= 9999 and total[2:] == ["0", "0", "0"], r.stdout

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import venv
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,10 @@ import pytest
 
 from cosim import simulate_closed_loop
 from cosim.master import FMUInstance, cosimulate
+from cosim.master.fmi3 import FMU3Instance
 from plant_fmu import FMUError, SimulationError
 from plant_fmu.models.plant import build_plant_fmu
+from plant_fmu.models.switching import build_switching_fmu
 from regulator_fmu.models.regulator import build_regulator_fmu
 
 
@@ -91,72 +94,8 @@ def test_cosimulation_random_signal_and_states(fmus, example_spec, example_desig
     assert res.max_abs_difference(ref) < 1e-12
 
 
-def test_multi_sample_step_holds_inputs(fmus, example_spec):
-    """One doStep of 3 Ts = three samples with u and sigma held."""
-    inst = FMUInstance(fmus[0], "p").open().initialize()
-    try:
-        f = inst.fmu
-        u = [0.3, -0.2, 0.1]
-        f.setReal(inst.refs(["u[1]", "u[2]", "u[3]"]), u)
-        f.setInteger(inst.refs(["sigma"]), [2])
-        f.doStep(0.0, 0.3)
-        mo = example_spec.mode(2)
-        x, xg = example_spec.initial_state()[:2]
-        for _ in range(3):
-            x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
-        got = f.getReal(inst.refs(["e[1]", "e[2]"]))
-        np.testing.assert_allclose(got, mo.Eg @ xg - mo.C @ x, rtol=0, atol=1e-13)
-    finally:
-        inst.close()
-
-
 def _initialized(path, name="x"):
     return FMUInstance(path, name).open().initialize()
-
-
-@pytest.mark.parametrize("h", [0.15, 0.0, -0.1, float("nan"), float("inf"), -float("inf"), 1e300])
-@pytest.mark.parametrize("which", [0, 1])
-def test_fault_bad_step_size(fmus, which, h):
-    inst = _initialized(fmus[which])
-    try:
-        for _ in range(3):  # repeated refusals leave the instance alive (pythonfmu used to segfault here)
-            assert _status(inst.fmu.doStep, 0.0, h) == 2  # fmi2Discard: the step was refused
-        assert _logged(inst, "DISCARD", "not a positive multiple of the sampling time")
-        inst.fmu.doStep(0.0, 0.1)  # the instance is still usable
-    finally:
-        inst.close()
-
-
-@pytest.mark.parametrize("bad_sigma", [0, 3])
-@pytest.mark.parametrize("which", [0, 1])
-def test_fault_sigma_outside_modes(fmus, which, bad_sigma):
-    inst = _initialized(fmus[which])
-    try:
-        inst.fmu.setInteger(inst.refs(["sigma"]), [bad_sigma])
-        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
-        assert _logged(inst, "DISCARD", f"sigma = {bad_sigma} is outside the modes 1..2")
-        inst.fmu.setInteger(inst.refs(["sigma"]), [1])
-        inst.fmu.doStep(0.0, 0.1)
-    finally:
-        inst.close()
-
-
-@pytest.mark.parametrize("which,var", [(0, "u[2]"), (1, "e[1]")])
-def test_fault_nan_input(fmus, which, var):
-    inst = _initialized(fmus[which])
-    try:
-        inst.fmu.setReal(inst.refs([var]), [float("nan")])
-        assert _status(inst.fmu.doStep, 0.0, 0.1) == 2
-        assert _logged(inst, "DISCARD", f"non-finite input {var} = nan")
-        inst.fmu.setReal(inst.refs([var]), [0.0])
-        inst.fmu.doStep(0.0, 0.1)
-    finally:
-        inst.close()
-
-
-def test_master_reports_fmu_messages(fmus):
-    with pytest.raises(SimulationError, match=r"at sample 2.*sigma = 3 is outside the modes 1\.\.2"):
-        cosimulate(*fmus, [1, 1, 3, 1])
 
 
 def test_master_interface_errors(tmp_path, fmus):
@@ -166,40 +105,338 @@ def test_master_interface_errors(tmp_path, fmus):
         cosimulate(fmus[1], fmus[0], [1])
 
 
-def test_reset_and_state(fmus):
-    inst = _initialized(fmus[0])
-    try:
-        f = inst.fmu
-        e_ref = inst.refs(["e[1]", "e[2]"])
-        f.setReal(inst.refs(["u[1]"]), [0.5])
-        for k in range(5):
-            f.doStep(0.1 * k, 0.1)
-        state = f.getFMUstate()
-        blob = f.serializeFMUstate(state)
-        later = []
-        for k in range(5, 9):
-            f.doStep(0.1 * k, 0.1)
-            later.append(f.getReal(e_ref))
-        f.setFMUstate(state)
-        again = []
-        for k in range(5, 9):
-            f.doStep(0.1 * k, 0.1)
-            again.append(f.getReal(e_ref))
-        assert again == later
-        restored = f.deSerializeFMUstate(blob)
-        f.setFMUstate(restored)
-        f.doStep(0.5, 0.1)
-        assert f.getReal(e_ref) == later[0]
-        f.freeFMUstate(state)
-        f.freeFMUstate(restored)
-        # reset returns to the initial state
-        f.reset()
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.exitInitializationMode()
-        assert f.getReal(e_ref) == [1.0, -0.5]
-    finally:
-        inst.close()
+# --- one suite for FMI 2.0 and 3.0 and both backends: the step, sigma and FMU-state semantics --------------
+
+#: (FMI version, backend) of every FMU flavour; pythonfmu writes FMI 2.0 only, so there is no (3, "pythonfmu")
+KINDS = [(2, "native"), (2, "pythonfmu"), (3, "native")]
+
+
+@dataclass(frozen=True)
+class Kind:
+    """One FMU flavour and the statuses its backend can give (pythonfmu: a step is OK or Discard, a set OK)."""
+
+    version: int
+    backend: str
+    plant: Path
+    reg: Path
+    switching: Path
+
+    @property
+    def refused_step(self):
+        return 3 if self.backend == "native" else 2
+
+    @property
+    def refused_set(self):
+        return 3 if self.backend == "native" else 0
+
+
+@pytest.fixture(scope="module", params=KINDS, ids=lambda k: f"fmi{k[0]}-{k[1]}")
+def kind(request, tmp_path_factory, example_spec, example_design):
+    version, backend = request.param
+    if backend == "native":
+        from plant_fmu.fmi.native import find_compiler
+
+        try:
+            find_compiler()
+        except FMUError:
+            pytest.skip("the native backend needs a C compiler")
+    d = tmp_path_factory.mktemp(f"kind_{version}_{backend}")
+    opts = {"backend": backend, "fmi_version": version}
+    return Kind(version, backend, build_plant_fmu(example_spec, d / "plant.fmu", **opts),
+                build_regulator_fmu(example_design, d / "regulator.fmu", **opts),
+                build_switching_fmu(example_spec.experiment.sigma, example_spec.sampling_time, d / "switching.fmu",
+                                    example_spec.n_modes, **opts))
+
+
+class Driver:
+    """One initialized instance of an FMU of any flavour, with the verbs the tests need (statuses, not raises)."""
+
+    def __init__(self, kind, path, name="x", event_mode=False, parameters=None):
+        self.kind, self.v3 = kind, kind.version == 3
+        self.event_mode = self.v3 and event_mode
+        if self.v3:
+            self.inst = FMU3Instance(Path(path), name).open(event_mode=event_mode).initialize(0.0, parameters)
+        else:
+            self.inst = FMUInstance(path, name).open().initialize(0.0, parameters)
+        f = self.fmu = self.inst.fmu
+        self._set_int, self._get_int = (f.setInt32, f.getInt32) if self.v3 else (f.setInteger, f.getInteger)
+        self._set_real, self._get_real = (f.setFloat64, f.getFloat64) if self.v3 else (f.setReal, f.getReal)
+
+    def set_int(self, names, values):
+        return _status(self._set_int, self.inst.refs(names), values)
+
+    def set_real(self, names, values):
+        return _status(self._set_real, self.inst.refs(names), values)
+
+    def get_int(self, names):
+        return self._get_int(self.inst.refs(names))
+
+    def get_real(self, names):
+        return self._get_real(self.inst.refs(names))
+
+    def step(self, t, h):
+        return _status(self.fmu.doStep, t, h)
+
+    def raw_step(self, t, h):
+        """The status of one doStep, whatever it is (fmpy raises only above Warning)."""
+        from ctypes import byref, c_bool, c_double, c_int
+
+        if not self.v3:
+            return self.fmu.dll.fmi2DoStep(self.fmu.component, c_double(t), c_double(h), c_int(1))
+        flags, last = [c_bool() for _ in range(3)], c_double()
+        return self.fmu.dll.fmi3DoStep(self.fmu.component, c_double(t), c_double(h), c_bool(True),
+                                       *(byref(b) for b in flags), byref(last))
+
+    def enter_step_mode(self):
+        if self.event_mode:
+            self.fmu.enterStepMode()
+
+    def get_state(self):
+        return self.fmu.getFMUState() if self.v3 else self.fmu.getFMUstate()
+
+    def set_state(self, state):
+        return _status(self.fmu.setFMUState if self.v3 else self.fmu.setFMUstate, state)
+
+    def free_state(self, state):
+        (self.fmu.freeFMUState if self.v3 else self.fmu.freeFMUstate)(state)
+
+    def serialize(self, state):
+        return bytes((self.fmu.serializeFMUState if self.v3 else self.fmu.serializeFMUstate)(state))
+
+    def deserialize(self, blob):
+        """``(status, state)``"""
+        try:
+            return 0, (self.fmu.deserializeFMUState if self.v3 else self.fmu.deSerializeFMUstate)(blob)
+        except Exception as exc:  # noqa: BLE001 - FMICallException, with its status
+            return getattr(exc, "status", -1), None
+
+    def reset_and_initialize(self):
+        self.fmu.reset()
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def logged(self, status, text):
+        return _logged(self.inst, status, text)
+
+    def close(self):
+        self.inst.close()
+
+
+@pytest.fixture
+def drive(kind):
+    """``drive(which, **kw)``: a :class:`Driver` of the plant (0), regulator (1) or switching FMU (2); closed after."""
+    opened = []
+
+    def make(which, **kw):
+        opened.append(Driver(kind, (kind.plant, kind.reg, kind.switching)[which], **kw))
+        return opened[-1]
+
+    yield make
+    for d in opened:
+        d.close()
+
+
+BAD_STEPS = [0.15, 0.0, -0.1, float("nan"), float("inf"), -float("inf"), 1e300, (1e7 + 1) * 0.1, (1e12 - 1) * 0.1]
+
+
+@pytest.mark.parametrize("h", BAD_STEPS)
+@pytest.mark.parametrize("which", [0, 1])
+def test_a_step_that_can_never_succeed_is_an_error(kind, drive, which, h):
+    """FMI 2.0.5 fmi2DoStep: Error when the step "could not be carried out at all" (FMI 3.0.2: an illegal argument
+    is fmi3Error), so that fmpy and fmusim stop; logged; the instance stays usable."""
+    d = drive(which)
+    for _ in range(3):
+        assert d.step(0.0, h) == kind.refused_step
+    assert d.logged("ERROR", "step refused")
+    if 1e6 < h < 1e200:
+        assert d.logged("ERROR", "more than the 10000000 samples one step may advance")
+    assert d.step(0.0, 0.1) == 0
+    assert d.get_real(["Ts"]) == [0.1]
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_a_sliver_that_ends_on_the_grid_is_an_ok_no_op(kind, drive, which, example_spec):
+    """A master that adds 0.1 a hundred times asks for a last step of about 2e-14 s: an OK no-op, and the run
+    equals the one of a master that computes t = k h, bit for bit."""
+    out = "e[1]" if which == 0 else "u[1]"
+    a, b = drive(which, name="a"), drive(which, name="b")
+    t, got, want = 0.0, [], []
+    for k in range(100):
+        assert a.step(t, 0.1) == 0 and b.step(0.1 * k, 0.1) == 0
+        t += 0.1
+        got.append(a.get_real([out]))
+        want.append(b.get_real([out]))
+    assert 0 < 10.0 - t < 1e-13
+    assert a.step(t, 10.0 - t) == 0 and a.get_real([out]) == got[-1]  # nothing computed
+    assert a.step(10.0, 0.1) == 0 and b.step(10.0, 0.1) == 0  # and the master ends on the grid
+    assert got + [a.get_real([out])] == want + [b.get_real([out])]
+    assert not [m for s, m in a.inst.log if s != "OK"]
+
+
+def test_multi_sample_steps_plant_exact_regulator_warns_once(kind, drive, example_spec):
+    """One step of 3 Ts = three samples with u and sigma held (exact for the sampled plant, no message); a
+    regulator stepped at k Ts, k >= 2, answers with a warning and logs once what it does."""
+    p = drive(0)
+    u = [0.3, -0.2, 0.1]
+    p.enter_step_mode()
+    assert p.set_real(["u[1]", "u[2]", "u[3]"], u) == 0 and p.set_int(["sigma"], [2]) == 0
+    assert p.raw_step(0.0, 0.3) == 0
+    mo = example_spec.mode(2)
+    x, xg = example_spec.initial_state()[:2]
+    for _ in range(3):
+        x, xg = mo.A @ x + mo.B @ np.array(u), mo.Ag @ xg
+    np.testing.assert_allclose(p.get_real(["e[1]", "e[2]"]), mo.Eg @ xg - mo.C @ x, rtol=0, atol=1e-13)
+    assert not [m for s, m in p.inst.log if s != "OK"]
+    r = drive(1)
+    r.enter_step_mode()
+    warning = 1 if kind.backend == "native" else 0  # pythonfmu gives a step OK or Discard only
+    assert [r.raw_step(0.2 * k, 0.2) for k in range(3)] == [warning] * 3
+    notes = [m for s, m in r.inst.log if s == "WARNING"]
+    assert len(notes) == 1 and "a step of 2 samples" in notes[0] and "another controller than the certified" in \
+        notes[0]
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_sigma_outside_the_modes(kind, drive, which):
+    """sigma = 9 (outside 0..N) is refused where the backend can refuse a set; sigma = 0 with sigma_when_unset
+    off names no mode: the outputs read 0 (finite) with a warning, and the step is refused.  FMI 3.0: in Event
+    Mode, where inputs are set and outputs read."""
+    d = drive(which, event_mode=kind.version == 3)
+    outs = ["e[1]", "e[2]", "y[1]"] if which == 0 else ["u[1]", "u[2]", "u[3]"]
+    before = d.get_real(outs)
+    assert d.set_int(["sigma"], [9]) == kind.refused_set
+    assert d.logged("ERROR", "sigma = 9 is outside 0..2")
+    if kind.backend == "native":
+        assert d.get_int(["sigma"]) == [1] and d.get_real(outs) == before
+    assert d.set_int(["sigma"], [0]) == 0
+    assert d.get_real(outs) == [0.0] * 3
+    assert d.logged("WARNING", "no mode is in force")
+    d.enter_step_mode()
+    assert d.step(0.0, 0.1) == kind.refused_step
+    assert d.logged("ERROR", "step refused")
+    assert d.set_int(["sigma"], [1]) == 0 and d.step(0.0, 0.1) == 0
+    assert np.all(np.isfinite(d.get_real(outs)))
+
+
+@pytest.mark.parametrize("which,var", [(0, "u[2]"), (1, "e[1]")])
+def test_a_nan_input_refuses_the_step(kind, drive, which, var):
+    d = drive(which)
+    d.set_real([var], [float("nan")])
+    assert d.step(0.0, 0.1) == kind.refused_step
+    assert d.logged("ERROR", f"non-finite input {var} = nan")
+    d.set_real([var], [0.0])
+    assert d.step(0.0, 0.1) == 0
+
+
+def test_master_reports_fmu_messages(kind):
+    with pytest.raises(SimulationError, match=r"at sample 2.*sigma = 3 is outside 0\.\.2"):
+        cosimulate(kind.plant, kind.reg, [1, 1, 3, 1])
+
+
+def test_reset_and_state(kind, drive):
+    d = drive(0)
+    d.enter_step_mode()
+    e_ref = ["e[1]", "e[2]"]
+    d.set_real(["u[1]"], [0.5])
+    for k in range(5):
+        d.step(0.1 * k, 0.1)
+    state = d.get_state()
+    blob = d.serialize(state)
+    later = []
+    for k in range(5, 9):
+        d.step(0.1 * k, 0.1)
+        later.append(d.get_real(e_ref))
+    assert d.set_state(state) == 0
+    again = []
+    for k in range(5, 9):
+        d.step(0.1 * k, 0.1)
+        again.append(d.get_real(e_ref))
+    assert again == later
+    status, restored = d.deserialize(blob)
+    assert status == 0 and d.set_state(restored) == 0
+    d.step(0.5, 0.1)
+    assert d.get_real(e_ref) == later[0]
+    d.free_state(state)
+    d.free_state(restored)
+    d.reset_and_initialize()
+    assert d.get_real(e_ref) == [1.0, -0.5]
+
+
+HEADER = 80  # magic, size, GUID[64], checksum: then the payload (the model's values, its state, the counter)
+
+
+def _forged(blob, offset, value, fmt="<d"):
+    """``blob`` with the payload field at ``offset`` replaced and the checksum made valid again."""
+    import struct
+
+    raw = bytearray(blob)
+    struct.pack_into(fmt, raw, offset, value)
+    h = 14695981039346656037
+    for byte in raw[HEADER:]:
+        h = ((h ^ byte) * 1099511628211) % 2 ** 64
+    struct.pack_into("<Q", raw, HEADER - 8, h)
+    return bytes(raw)
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_corrupt_serialized_states_are_refused(kind, drive, which):
+    """A checksum covers the payload, and every field of a deserialized state passes the checks of a set or of
+    the initialization; anything else is an Error with a log line, the instance unchanged and usable (before:
+    switching.fmu indexed outside its table, the plant answered NaN, NaN sigmas were cast to int)."""
+    if kind.backend != "native":
+        pytest.skip("pythonfmu serializes its own Python state (pickle); its checks are not swreg's")
+    d = drive(which)
+    n_vars = len(d.inst.md.modelVariables) - (1 if d.v3 else 0)
+    index = {v.name: v.valueReference - (2 if d.v3 else 0) for v in d.inst.md.modelVariables if v.name != "time"}
+    for k in range(3):
+        d.step(0.1 * k, 0.1)
+    out = "sigma" if which == 2 else ("e[1]" if which == 0 else "u[1]")
+    read = d.get_int if which == 2 else d.get_real
+    before = read([out])
+    state = d.get_state()
+    blob = d.serialize(state)
+    flipped = bytearray(blob)
+    flipped[HEADER + 3] ^= 0x10
+    n_state = (len(blob) - HEADER) // 8  # an upper bound is enough to find the counter: it follows v and s
+    samples_at = HEADER + 8 * (n_vars + {0: 10, 1: 10, 2: 1}[which])
+    bad = [(bytes(flipped), "checksum mismatch"), (blob[:-1], "bytes, not"),
+           (_forged(blob, samples_at, -5, "<q"), "sample counter"),
+           (_forged(blob, samples_at, 2 ** 62, "<q"), "sample counter"),
+           (_forged(blob, HEADER + 8 * n_vars, float("nan")), "internal state is not finite")]
+    if which != 2:
+        sigma_at = HEADER + 8 * index["sigma"]
+        bad += [(_forged(blob, sigma_at, v), "outside 0..2") for v in (float("nan"), 1e300, 9.0, -1.0)]
+        bad += [(_forged(blob, sigma_at, 1.5), "not an Integer value"),
+                (_forged(blob, HEADER + 8 * index["sigma_when_unset"], 7.0), "sigma_when_unset = 7")]
+    assert n_state > n_vars
+    for corrupt, why in bad:
+        status, got = d.deserialize(corrupt)
+        assert status == 3 and got is None, why
+        assert d.logged("ERROR", why), why
+    assert read([out]) == before
+    d.step(0.3, 0.1)
+    status, good = d.deserialize(blob)
+    assert status == 0 and d.set_state(good) == 0 and read([out]) == before
+    d.free_state(good)
+    d.free_state(state)
+
+
+def test_fmpy_simulate_stops_at_once_on_a_step_it_cannot_take(kind, tmp_path):
+    """fmpy simulate with an output interval that is not a multiple of Ts stops at its first step with the FMU's
+    message (it retried the same step forever on fmi2Discard)."""
+    if kind.backend != "native":
+        pytest.skip("pythonfmu answers a refused step with fmi2Discard only, which fmpy retries")
+    # FMI 3.0 logs only with logging on (fmpy's --debug-logging); FMI 2.0 logs errors always
+    r = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(kind.plant), "--output-interval", "0.05",
+                        "--output-file", str(tmp_path / "o.csv")] + (["--debug-logging"] if kind.version == 3 else []),
+                       capture_output=True, text=True, timeout=120)
+    out = r.stdout + r.stderr
+    assert r.returncode != 0 and "does not end on the sample grid of Ts = 0.1 s" in out
+    assert out.count("step refused") == 1
 
 
 def test_two_plants_two_regulators_in_one_process(tmp_path, example_spec, example_design):
@@ -631,7 +868,7 @@ def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
         z.extractall(unzip)
     md = read_model_description(str(fmus[which]))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    names = (("u[1]", "e[1]", "x0[1]", "Ts") if which == 0 else ("e[1]", "u[1]", "xr0[1]", "Ts"))
+    names = (("u[1]", "e[1]", "x0[1]", "Ts", "sigma") if which == 0 else ("e[1]", "u[1]", "xr0[1]", "Ts", "sigma"))
     exe = tmp_path / "fault_host"
     r = subprocess.run(find_compiler() + ["-Wall", "-Wextra", "-Werror", "-g", "-I", str(unzip / "sources"), "-o",
                                           str(exe), str(Path(__file__).parents[1] / "c" / "fault_host.c"), "-ldl", "-lm"],
@@ -642,7 +879,7 @@ def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
         cmd = ["valgrind", "-q", "--error-exitcode=9"] + cmd
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert r.stdout.count("\nok ") >= 30 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")
+    assert r.stdout.count("\nok ") >= 45 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")
 
 
 def test_cli_backend_choices_are_the_backends():

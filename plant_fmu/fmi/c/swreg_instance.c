@@ -120,18 +120,18 @@ static int set_refusal(const SwregCore *c, int k, double value, int initialized,
                  var->causality == SWREG_OUTPUT ? "an output" : "a calculated parameter");
         return 1;
     }
+    if (var->causality == SWREG_PARAMETER && initialized) {
+        snprintf(msg, len, "%s is a fixed parameter; it can be set only before %s", var->name, exit_init);
+        return 1;
+    }
+    if (var->causality == SWREG_PARAMETER ? model_check_parameter(&c->d.st, k, value, msg, len)
+                                          : model_check_input(&c->d.st, k, value, msg, len))
+        return 1;
     if (var->type == SWREG_INTEGER && !(value >= INT_MIN && value <= INT_MAX && value == floor(value))) {
         snprintf(msg, len, "%s = %g is not an Integer value", var->name, value);
         return 1;
     }
-    if (var->causality == SWREG_PARAMETER) {
-        if (initialized) {
-            snprintf(msg, len, "%s is a fixed parameter; it can be set only before %s", var->name, exit_init);
-            return 1;
-        }
-        return model_check_parameter(&c->d.st, k, value, msg, len);
-    }
-    return model_check_input(&c->d.st, k, value, msg, len);
+    return 0;
 }
 
 SwregStatus swreg_set(SwregCore *c, const char *fn, const unsigned vr[], size_t n, SwregType type, const double *reals,

@@ -21,7 +21,8 @@ static inline int swreg_active_mode(const ModelState *st) {
 static inline void swreg_no_mode(const ModelState *st, char *msg, size_t len) {
     double sigma = st->v[VR_sigma];
     if (sigma == 0)
-        snprintf(msg, len, "sigma = 0 (unset) and sigma_when_unset = 0 (off): no mode 1..%d is in force", N_MODES);
+        snprintf(msg, len, "sigma = 0 (unset) and sigma_when_unset = 0 (off): no mode is in force (modes 1..%d)",
+                 N_MODES);
     else
         snprintf(msg, len, "sigma = %.17g is outside the modes 1..%d", sigma, N_MODES);
 }
