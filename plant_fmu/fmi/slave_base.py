@@ -251,7 +251,7 @@ class SwregSlave(Fmi2Slave):
             return False
 
     def _samples_of(self, t, h):
-        """``(steps, None)``: the samples from the FMU's time to ``t + h`` rounded to the grid; else ``(0, message)``."""
+        """``(steps, None)``: the samples from the FMU's time to ``t + h`` on the grid; else ``(0, message)``."""
         if not (math.isfinite(h) and h > 0 and math.isfinite(t)):
             return 0, f"step size {h:g} s from t = {t:g} s is not a positive finite time; step refused"
         start, end = (t - self.t0) / self.Ts, (t + h - self.t0) / self.Ts
@@ -264,8 +264,8 @@ class SwregSlave(Fmi2Slave):
                        f"{MAX_STEP_SAMPLES} samples one step may advance; step refused (step in shorter pieces)")
         k_end = math.floor(end + 0.5)
         if not abs(end - k_end) <= tol:
-            return 0, (f"step size {h:g} s from t = {t:g} s does not end on the sample grid of Ts = {self.Ts:g} s "
-                       "(it must be a positive multiple of Ts); step refused")
+            return 0, (f"step size {h:g} s from t = {t:g} s is not a positive multiple of the sampling time "
+                       f"Ts = {self.Ts:g} s (it does not end on the sample grid); step refused")
         return max(0, k_end - self.samples), None
 
     def _get_fmu_state(self):

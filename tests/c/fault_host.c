@@ -147,7 +147,8 @@ int main(int argc, char **argv) {
     check("deserialize a valid state", fmi2DeSerializeFMUstate(c, blob, size, &s2), fmi2OK, 0, 0);
     fmi2FMUstate s3 = NULL;
     blob[100] ^= 0x04;
-    b = logged; check("deserialize a flipped payload bit", fmi2DeSerializeFMUstate(c, blob, size, &s3), fmi2Error, 1, b);
+    b = logged;
+    check("deserialize a flipped payload bit", fmi2DeSerializeFMUstate(c, blob, size, &s3), fmi2Error, 1, b);
     blob[100] ^= 0x04;
     double forged[] = {NAN, 1e300, 9.0, -1.0, 1.5};
     for (size_t k = 0; k < sizeof forged / sizeof forged[0]; k++) {

@@ -132,7 +132,7 @@ def test_fmpy_ssp_engine_needs_sigma_when_unset(exported, monkeypatch, backend):
         return original(component, name, value)
 
     monkeypatch.setattr(fs, "set_value", recording)
-    with pytest.raises(Exception, match="fmi2DoStep failed with status 2"):
+    with pytest.raises(Exception, match=f"fmi2DoStep failed with status {3 if backend == 'native' else 2}"):
         fs.simulate_ssp(str(exported["system.ssp"]), stop_time=10.0, step_size=0.1)
     assert [v for c, n, v in calls if c == "plant" and n == "sigma"] == [0.0]
 

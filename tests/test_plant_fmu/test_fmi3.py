@@ -68,13 +68,6 @@ def _open(path, name="x", event_mode=True, parameters=None):
 
 # --- the FMUs ------------------------------------------------------------------------------------
 
-def test_fmpy_validate_finds_no_problems(fmus3):
-    from fmpy.validation import validate_fmu
-
-    for path in fmus3:
-        assert validate_fmu(str(path)) == []
-
-
 def test_model_description(fmus3):
     from fmpy import read_model_description
 
@@ -102,27 +95,6 @@ def test_model_description(fmus3):
                                       "fmi3_glue.c", "buildDescription.xml")} <= names
 
 
-def test_binary_needs_only_libc_and_libm_and_sources_are_pedantic_clean(fmus3, tmp_path):
-    from plant_fmu.fmi.native import compile_flags, find_compiler
-
-    readelf = shutil.which("readelf")
-    for path in fmus3:
-        src = tmp_path / path.stem
-        with zipfile.ZipFile(path) as z:
-            z.extractall(src)
-        files = sorted(str(f) for f in (src / "sources").glob("*.c"))
-        r = subprocess.run(find_compiler() + compile_flags() + ["-Wpedantic", "-Werror", "-I", str(src / "sources"),
-                                                                "-o", str(tmp_path / "x.so")] + files + ["-lm"],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, r.stderr
-        if readelf:
-            so = next((src / "binaries" / "x86_64-linux").glob("*.so"))
-            needed = [line.split("[")[1].rstrip("]") for line in subprocess.run(
-                [readelf, "-d", str(so)], capture_output=True, text=True, check=True).stdout.splitlines()
-                if "(NEEDED)" in line]
-            assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
-
-
 def test_pythonfmu_cannot_write_fmi3(tmp_path, example_spec):
     with pytest.raises(FMUError, match="native backend only"):
         build_plant_fmu(example_spec, tmp_path / "p.fmu", backend="pythonfmu", fmi_version=3)
@@ -132,21 +104,6 @@ def test_pythonfmu_cannot_write_fmi3(tmp_path, example_spec):
 
 
 # --- the master: exact (Event Mode) and jacobi, FMI 3.0 and FMI 2.0 -------------------------------
-
-def test_event_mode_master_equals_numpy(fmus3, example_spec, example_design):
-    res = cosimulate(fmus3[0], fmus3[1], example_spec.experiment.sigma)
-    ref = simulate_closed_loop(example_spec, example_design)
-    assert len(res) == 100 and res.max_abs_difference(ref) < TOL
-    assert np.abs(res.e[-1]).max() < 1e-6
-
-
-def test_event_mode_master_random_signal_and_states(fmus3, example_spec, example_design):
-    rng = np.random.default_rng(17)
-    sigma = rng.integers(1, 3, size=150)
-    x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
-    res = cosimulate(fmus3[0], fmus3[1], sigma, x0=x0, xg0=xg0, xr0=xr0)
-    assert res.max_abs_difference(simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)) < TOL
-
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_jacobi_master_equals_its_transfer_model(fmus2, fmus3, example_spec, example_design, version):

@@ -9,6 +9,7 @@ import textwrap
 import venv
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -45,13 +46,6 @@ def _logged(inst, status, text):
     return any(s == status and text in m for s, m in inst.log)
 
 
-def test_fmpy_validate_finds_no_problems(fmus):
-    from fmpy.validation import validate_fmu
-
-    for path in fmus:
-        assert validate_fmu(str(path)) == []
-
-
 def test_model_description(fmus):
     from fmpy import read_model_description
 
@@ -75,23 +69,6 @@ def test_refuses_to_overwrite(fmus, example_spec):
     with pytest.raises(FMUError, match="exists already"):
         build_plant_fmu(example_spec, fmus[0])
     assert fmus[0].read_bytes() == before
-
-
-def test_cosimulation_equals_numpy(fmus, example_spec, example_design):
-    res = cosimulate(*fmus, example_spec.experiment.sigma)
-    ref = simulate_closed_loop(example_spec, example_design)
-    assert len(res) == 100 and res.time[-1] == pytest.approx(9.9, abs=1e-12)
-    assert res.max_abs_difference(ref) < 1e-12
-    assert np.abs(res.e[-1]).max() < 1e-6
-
-
-def test_cosimulation_random_signal_and_states(fmus, example_spec, example_design):
-    rng = np.random.default_rng(7)
-    sigma = rng.integers(1, 3, size=150)
-    x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
-    res = cosimulate(*fmus, sigma, x0=x0, xg0=xg0, xr0=xr0)
-    ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
-    assert res.max_abs_difference(ref) < 1e-12
 
 
 def _initialized(path, name="x"):
@@ -238,6 +215,69 @@ def drive(kind):
     yield make
     for d in opened:
         d.close()
+
+
+def test_fmpy_validate_finds_no_problems(kind):
+    from fmpy.validation import validate_fmu
+
+    for path in (kind.plant, kind.reg, kind.switching):
+        assert validate_fmu(str(path)) == []
+
+
+def test_cosimulation_equals_numpy(kind, example_spec, example_design):
+    """The master's exact loop (FMI 3.0: in Event Mode) reproduces the numpy loop."""
+    res = cosimulate(kind.plant, kind.reg, example_spec.experiment.sigma)
+    ref = simulate_closed_loop(example_spec, example_design)
+    assert len(res) == 100 and res.time[-1] == pytest.approx(9.9, abs=1e-12)
+    assert res.max_abs_difference(ref) < 1e-12
+    assert np.abs(res.e[-1]).max() < 1e-6
+
+
+def test_cosimulation_random_signal_and_states(kind, example_spec, example_design):
+    rng = np.random.default_rng(7 + kind.version)
+    sigma = rng.integers(1, 3, size=150)
+    x0, xg0, xr0 = rng.standard_normal(6), rng.standard_normal(4), rng.standard_normal(10)
+    res = cosimulate(kind.plant, kind.reg, sigma, x0=x0, xg0=xg0, xr0=xr0)
+    ref = simulate_closed_loop(example_spec, example_design, sigma, x0, xg0, xr0)
+    assert res.max_abs_difference(ref) < 1e-12
+
+
+def test_native_binary_is_portable_and_sources_are_pedantic_clean(kind, tmp_path):
+    """The binary needs libc (and libm) only and exports only FMI functions; every C file of sources/ (what
+    native.py compiles) builds again under -Wpedantic -Werror."""
+    if kind.backend != "native":
+        pytest.skip("native backend only")
+    import zipfile
+
+    from plant_fmu.fmi.native import compile_flags, find_compiler
+
+    nm, readelf = shutil.which("nm"), shutil.which("readelf")
+    platform = "linux64" if kind.version == 2 else "x86_64-linux"
+    for path in (kind.plant, kind.reg, kind.switching):
+        src = tmp_path / path.stem
+        with zipfile.ZipFile(path) as z:
+            z.extractall(src)
+        listed = {e.get("name") for e in ET.parse(src / "sources" / "buildDescription.xml").iter("SourceFile")}
+        assert listed == {p.name for p in (src / "sources").glob("*.c")} >= {"swreg_instance.c", "model_data.c"}
+        files = sorted(str(f) for f in (src / "sources").glob("*.c"))
+        r = subprocess.run(find_compiler() + compile_flags() + ["-Wpedantic", "-Werror", "-I", str(src / "sources"),
+                                                                "-o", str(tmp_path / "x.so")] + files + ["-lm"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        if not nm or not readelf:
+            continue
+        so = next((src / "binaries" / platform).glob("*.so"))
+        undefined = subprocess.run([nm, "-D", "--undefined-only", str(so)], capture_output=True, text=True,
+                                   check=True).stdout
+        assert "Py" not in undefined and "python" not in undefined.lower()
+        needed = [line.split("[")[1].rstrip("]") for line in subprocess.run(
+            [readelf, "-d", str(so)], capture_output=True, text=True, check=True).stdout.splitlines()
+            if "(NEEDED)" in line]
+        assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
+        defined = subprocess.run([nm, "-D", "--defined-only", str(so)], capture_output=True, text=True,
+                                 check=True).stdout.split()
+        assert f"fmi{kind.version}DoStep" in defined
+        assert not [s for s in defined if s.startswith(("swreg_", "model_"))]  # the core and the model are hidden
 
 
 BAD_STEPS = [0.15, 0.0, -0.1, float("nan"), float("inf"), -float("inf"), 1e300, (1e7 + 1) * 0.1, (1e12 - 1) * 0.1]
@@ -435,7 +475,7 @@ def test_fmpy_simulate_stops_at_once_on_a_step_it_cannot_take(kind, tmp_path):
                         "--output-file", str(tmp_path / "o.csv")] + (["--debug-logging"] if kind.version == 3 else []),
                        capture_output=True, text=True, timeout=120)
     out = r.stdout + r.stderr
-    assert r.returncode != 0 and "does not end on the sample grid of Ts = 0.1 s" in out
+    assert r.returncode != 0 and "is not a positive multiple of the sampling time Ts = 0.1 s" in out
     assert out.count("step refused") == 1
 
 
@@ -714,52 +754,6 @@ def test_fifty_instances_interleaved(tmp_path, example_spec, example_design, bac
 def _native_only(backend):
     if backend != "native":
         pytest.skip("native backend only")
-
-
-def test_native_binary_needs_only_libc_and_libm(fmus, backend, tmp_path):
-    _native_only(backend)
-    import zipfile
-
-    nm, readelf = shutil.which("nm"), shutil.which("readelf")
-    if not nm or not readelf:
-        pytest.skip("needs binutils (nm, readelf)")
-    for path in fmus:
-        with zipfile.ZipFile(path) as z:
-            names = z.namelist()
-            so = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
-            assert len(so) == 1
-            target = tmp_path / Path(so[0]).name
-            target.write_bytes(z.read(so[0]))
-        undefined = subprocess.run([nm, "-D", "--undefined-only", str(target)], capture_output=True, text=True,
-                                   check=True).stdout
-        assert "Py" not in undefined and "python" not in undefined.lower()
-        needed = [line.split("[")[1].rstrip("]") for line in subprocess.run(
-            [readelf, "-d", str(target)], capture_output=True, text=True, check=True).stdout.splitlines()
-            if "(NEEDED)" in line]
-        assert set(needed) <= {"libc.so.6", "libm.so.6"}, needed
-        defined = subprocess.run([nm, "-D", "--defined-only", str(target)], capture_output=True, text=True,
-                                 check=True).stdout.split()
-        assert "fmi2DoStep" in defined and "model_step" not in defined  # internals are hidden
-        assert {f"sources/{n}" for n in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
-                                          "buildDescription.xml", "fmi2_glue.c", "model_data.c", "swreg_switched.h",
-                                          "model_config.h", "swreg_model.h")} <= set(names)
-
-
-def test_native_sources_compile_without_warnings(fmus, backend, tmp_path):
-    _native_only(backend)
-    import zipfile
-
-    from plant_fmu.fmi.native import compile_flags, find_compiler
-
-    for path in fmus:
-        src = tmp_path / path.stem
-        with zipfile.ZipFile(path) as z:
-            z.extractall(src)
-        files = sorted(str(f) for f in (src / "sources").glob("*.c"))
-        r = subprocess.run(find_compiler() + compile_flags() + ["-Wpedantic", "-Werror", "-I", str(src / "sources"),
-                                                                "-o", str(tmp_path / "x.so")] + files + ["-lm"],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, r.stderr
 
 
 def test_native_rebuild_from_sources_with_fmpy(fmus, backend, tmp_path, example_spec, example_design, monkeypatch):

@@ -140,7 +140,8 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCa
         for (int j = 0; j < 3; j++)
             if (categories[k] && strcmp(categories[k], names[j]) == 0) bit = 1 << j;
         if (!bit) {
-            logmsg(in, fmi3Error, "fmi3SetDebugLogging: unknown log category %s", categories[k] ? categories[k] : "(null)");
+            logmsg(in, fmi3Error, "fmi3SetDebugLogging: unknown log category %s",
+                   categories[k] ? categories[k] : "(null)");
             return fmi3Error;
         }
         mask |= bit;

@@ -189,8 +189,8 @@ static int step_samples(SwregCore *c, double t, double h, long long *steps) {
     }
     double k_end = floor(end + 0.5);
     if (!(fabs(end - k_end) <= tol)) {
-        snprintf(c->msg, sizeof c->msg, "step size %g s from t = %g s does not end on the sample grid of Ts = %g s "
-                 "(it must be a positive multiple of Ts); step refused", h, t, SWREG_TS);
+        snprintf(c->msg, sizeof c->msg, "step size %g s from t = %g s is not a positive multiple of the sampling time "
+                 "Ts = %g s (it does not end on the sample grid); step refused", h, t, SWREG_TS);
         return 1;
     }
     if (c->d.stop_defined) {
