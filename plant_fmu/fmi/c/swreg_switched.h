@@ -1,12 +1,15 @@
 /*
- * swreg_switched.h: what the switched models (plant.c, regulator.c) share: the mode in force and the
- * checks of their parameters (swreg, MIT licence).  Include after swreg_model.h.
+ * swreg_switched.h: what the switched models (plant.c, regulator.c) share: the mode in force, the checks of
+ * their parameters and inputs, and their outputs without a mode (swreg, MIT licence).  Include after
+ * swreg_model.h, in the one model file of an FMU: it defines that model's model_check_parameter and
+ * model_check_input.
  */
 #ifndef SWREG_SWITCHED_H
 #define SWREG_SWITCHED_H
 
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 /* The mode in force: sigma, or sigma_when_unset while sigma is 0 (when that names a mode); 0 when none.  The
    values are compared as doubles first, so no out-of-range value is ever cast. */
@@ -52,6 +55,25 @@ static inline int swreg_check_switched_parameter(int vr, double value, char *msg
         return 1;
     }
     return 0;
+}
+
+/* No mode in force: the `count` outputs from `first` read 0 (finite), and the reason goes to msg; returns 1. */
+static inline int swreg_outputs_without_mode(ModelState *st, int first, int count, char *msg, size_t len) {
+    for (int j = 0; j < count; j++) st->v[first + j] = 0.0;
+    swreg_no_mode(st, msg, len);
+    size_t used = strlen(msg);
+    snprintf(msg + used, len - used, "; the outputs read 0");
+    return 1;
+}
+
+int model_check_parameter(const ModelState *st, int vr, double value, char *msg, size_t len) {
+    (void)st;
+    return swreg_check_switched_parameter(vr, value, msg, len);
+}
+
+int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
+    (void)st;
+    return swreg_check_mode_input(vr, value, msg, len);
 }
 
 /* 0 when a mode is in force and every input of the group [first, first + count) is finite; else 1 with the

@@ -9,21 +9,12 @@
  * Matrices are row-major per mode, generated into model_data.c.
  */
 #include <math.h>
-#include <stdio.h>
-#include <string.h>
 
 #include "swreg_model.h"
 #include "swreg_switched.h"
 
-int model_check_parameter(const ModelState *st, int vr, double value, char *msg, size_t len) {
-    (void)st;
-    return swreg_check_switched_parameter(vr, value, msg, len);
-}
-
-int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
-    (void)st;
-    return swreg_check_mode_input(vr, value, msg, len);
-}
+/* e, y, r are consecutive groups (plant_interface): the outputs without a mode are one range */
+typedef char swreg_outputs_are_consecutive[(VR_y == VR_e + NP && VR_r == VR_y + NP) ? 1 : -1];
 
 const char *model_multi_sample_note(void) { return NULL; /* exact: the sampled plant with its input held */ }
 
@@ -37,12 +28,7 @@ int model_outputs(ModelState *st, char *msg, size_t len) {
     int i = swreg_active_mode(st);
     const double *x = st->s, *xg = st->s + NX;
     st->v[VR_Ts] = SWREG_TS;
-    if (i == 0) {
-        for (int j = 0; j < NP; j++) st->v[VR_e + j] = st->v[VR_y + j] = st->v[VR_r + j] = 0.0;
-        swreg_no_mode(st, msg, len);
-        snprintf(msg + strlen(msg), len - strlen(msg), "; the outputs read 0");
-        return 1;
-    }
+    if (i == 0) return swreg_outputs_without_mode(st, VR_e, 3 * NP, msg, len);
     for (int j = 0; j < NP; j++) {
         const double *c = swreg_C + ((size_t)(i - 1) * NP + j) * NX;
         const double *eg = swreg_Eg + ((size_t)(i - 1) * NP + j) * NG;

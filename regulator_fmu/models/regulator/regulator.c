@@ -8,21 +8,9 @@
  * Matrices are row-major per mode, generated into model_data.c.
  */
 #include <math.h>
-#include <stdio.h>
-#include <string.h>
 
 #include "swreg_model.h"
 #include "swreg_switched.h"
-
-int model_check_parameter(const ModelState *st, int vr, double value, char *msg, size_t len) {
-    (void)st;
-    return swreg_check_switched_parameter(vr, value, msg, len);
-}
-
-int model_check_input(const ModelState *st, int vr, double value, char *msg, size_t len) {
-    (void)st;
-    return swreg_check_mode_input(vr, value, msg, len);
-}
 
 const char *model_multi_sample_note(void) {
     return "the error e and sigma are held over every controller update of the step (u is not fed back in "
@@ -39,12 +27,7 @@ int model_outputs(ModelState *st, char *msg, size_t len) {
     int i = swreg_active_mode(st);
     const double *xr = st->s, *e = st->v + VR_e;
     st->v[VR_Ts] = SWREG_TS;
-    if (i == 0) {
-        for (int j = 0; j < NU; j++) st->v[VR_u + j] = 0.0;
-        swreg_no_mode(st, msg, len);
-        snprintf(msg + strlen(msg), len - strlen(msg), "; the outputs read 0");
-        return 1;
-    }
+    if (i == 0) return swreg_outputs_without_mode(st, VR_u, NU, msg, len);
     for (int j = 0; j < NU; j++) {
         const double *l = swreg_L + ((size_t)(i - 1) * NU + j) * NR;
         const double *kk = swreg_K + ((size_t)(i - 1) * NU + j) * NP;
