@@ -13,10 +13,10 @@
 #include "swreg_model.h"
 #include "swreg_switched.h"
 
-int model_check_parameter(const ModelState *st, int vr, double value, char *msg, size_t len) {
-    (void)st;
-    return swreg_check_switched_parameter(vr, value, msg, len);
-}
+/* e, y, r are consecutive groups (plant_interface): the outputs without a mode are one range */
+typedef char swreg_outputs_are_consecutive[(VR_y == VR_e + NP && VR_r == VR_y + NP) ? 1 : -1];
+
+const char *model_multi_sample_note(void) { return NULL; /* exact: the sampled plant with its input held */ }
 
 void model_initialize(ModelState *st) {
     for (int j = 0; j < NX; j++) st->s[j] = st->v[VR_x0 + j];
@@ -24,14 +24,12 @@ void model_initialize(ModelState *st) {
     st->samples = 0;
 }
 
-void model_outputs(ModelState *st) {
+int model_outputs(ModelState *st, char *msg, size_t len) {
     int i = swreg_active_mode(st);
     const double *x = st->s, *xg = st->s + NX;
+    st->v[VR_Ts] = SWREG_TS;
+    if (i == 0) return swreg_outputs_without_mode(st, VR_e, 3 * NP, msg, len);
     for (int j = 0; j < NP; j++) {
-        if (i < 1 || i > N_MODES) {
-            st->v[VR_e + j] = st->v[VR_y + j] = st->v[VR_r + j] = NAN;
-            continue;
-        }
         const double *c = swreg_C + ((size_t)(i - 1) * NP + j) * NX;
         const double *eg = swreg_Eg + ((size_t)(i - 1) * NP + j) * NG;
         double y = 0.0, r = 0.0;
@@ -41,7 +39,7 @@ void model_outputs(ModelState *st) {
         st->v[VR_r + j] = r;
         st->v[VR_e + j] = r - y;
     }
-    st->v[VR_Ts] = SWREG_TS;
+    return 0;
 }
 
 int model_step(ModelState *st, long long steps, char *msg, size_t len) {
