@@ -5,7 +5,10 @@
 plant.e[j] -> regulator.e[j], regulator.u[j] -> plant.u[j].  The initial
 states are parameter values of the plant and regulator components, and the
 default experiment (0 to ``samples * Ts``) carries the step size ``Ts`` in
-the Open Simulation Platform annotation that libcosim reads.
+the Open Simulation Platform annotation that libcosim reads, and the system
+carries it in the OpenModelica annotation that OMSimulator's SSP import reads
+(a weakly coupled system with the fixed-step master ``oms-ma``).  Both are
+vendor annotations, so the document stays valid SSP 1.0.
 """
 
 import zipfile
@@ -23,6 +26,7 @@ SSD_NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _prefix, _uri in SSD_NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -60,6 +64,21 @@ def _connectors(fmu):
             if v.causality in ("input", "output", "parameter")]
 
 
+def _openmodelica_annotation(system, step):
+    """OMSimulator's vendor annotation of ``system``: a weakly coupled system with its fixed-step master at ``step``.
+
+    OMSimulator (v3.0) reads the system type and step size of an SSP 1.0
+    system only from ``ssd:Annotations/ssc:Annotation[@type="org.openmodelica"]
+    /oms:Annotations/oms:SimulationInformation``; without it the system has no
+    type and the import fails (``[NewSystem] internal error``).  It matches the
+    prefixed names (``oms:``, ``ssd:``, ``ssc:``) literally.
+    """
+    annotations = ET.SubElement(system, _q("ssd", "Annotations"))
+    ann = ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": "org.openmodelica"})
+    info = ET.SubElement(ET.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    ET.SubElement(info, _q("oms", "FixedStepMaster"), {"description": "oms-ma", "stepSize": repr(float(step))})
+
+
 def system_structure(connectors, parameters, stop_time, step, name="swreg_closed_loop"):
     """The ``SystemStructure.ssd`` document as an ElementTree element.
 
@@ -87,6 +106,7 @@ def system_structure(connectors, parameters, stop_time, step, name="swreg_closed
     for out_comp, in_comp, group in (("plant", "regulator", "e"), ("regulator", "plant", "u")):
         for var in groups[out_comp][group]:
             connect(out_comp, var, in_comp, var)
+    _openmodelica_annotation(system, step)
     exp = ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0", "stopTime": repr(float(stop_time))})
     annotations = ET.SubElement(exp, _q("ssd", "Annotations"))
     ann = ET.SubElement(annotations, _q("ssc", "Annotation"), {"type": "com.opensimulationplatform"})
