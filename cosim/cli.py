@@ -281,12 +281,16 @@ def build_parser():
 
     p = _command(sub, "export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
                  ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
-                  "swreg export design.json -o fmus --spec my_system.json --force"])
+                  "swreg export design.json -o fmus --spec my_system.json --force",
+                  "swreg export design.json -o fmus --cross-check xc   # also the FMI Cross-Check layout in xc/"])
     p.add_argument("design", help="design JSON file")
     p.add_argument("--spec", default=None, help="spec JSON file (default: the one inside the design, else the "
                                                 "built-in example)")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing FMUs in the folder")
+    p.add_argument("--cross-check", default=None, metavar="DIR",
+                   help="also write the FMI Cross-Check layout of the plant and regulator FMUs (this FMI version, "
+                        "every platform they carry) into DIR: FMU, _in.csv, _ref.csv, _ref.opt, ReadMe.md")
     _add_state_options(p, regulator=True)
     _add_sigma_options(p, "the spec's experiment, else the built-in example's")
     _add_backend_option(p)
@@ -457,9 +461,19 @@ def cmd_export(args, out):
     design = load_design(args.design)
     spec = _spec_for(design, args.spec)
     sigma = _sigma_option(args, spec.n_modes)
+    if args.cross_check is not None:
+        from cosim.interop.cross_check import check_destination
+
+        check_destination(args.cross_check, spec, (args.fmi_version,), args.force)  # before the export writes
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
                         overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
+    if args.cross_check is not None:
+        from cosim.interop.cross_check import write_cross_check
+
+        folders = write_cross_check(design, spec, Path(args.cross_check), args.x0, args.xg0, args.xr0, sigma=sigma,
+                                    fmi_versions=(args.fmi_version,), backend=args.backend, overwrite=args.force)
+        print("wrote the FMI Cross-Check layout: " + ", ".join(str(f) for f in folders), file=out)
     return EXIT_OK
 
 
