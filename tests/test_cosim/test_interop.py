@@ -63,6 +63,7 @@ def test_ssd_validates_and_reads_back(exported):
 
     text = zipfile.ZipFile(exported["system.ssp"]).read("SystemStructure.ssd").decode()
     assert 'baseStepSize="0.1"' in text and 'name="xg0[2]"' in text and 'value="0.1"' in text
+    assert '<ssc:Annotation type="org.openmodelica">' in text and 'stepSize="0.1"' in text  # OMSimulator's
 
 
 def test_fmutool_reports_all_three_compliant(exported):

@@ -116,10 +116,10 @@ def _check_reproduces(path, results_csv, Ts):
 
 
 def _problem_lines(log):
-    """Every error line and every algebraic-loop report of OMSimulator's output."""
-    lines = log.splitlines()
-    return ([line for line in lines if line.startswith("error:")]
-            + [line for line in lines if "Alg. loop" in line])
+    """Every error line, algebraic-loop report and failed SSD validation (the Python API validates the SSD
+    against its SSP 1.0 schemas and warns) in OMSimulator's output."""
+    return [line for line in log.splitlines()
+            if line.startswith("error:") or "Alg. loop" in line or "Failed to validate" in line]
 
 
 def test_cli_as_shipped(omsimulator, case, tmp_path):
