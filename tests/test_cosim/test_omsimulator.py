@@ -43,7 +43,7 @@ def omsimulator(tmp_path_factory):
             pytest.skip(f"needs an OMSimulator build: set SWREG_OMSIMULATOR or provide {SHARED_BUILDS}/*.tar.xz")
         root = tmp_path_factory.mktemp("omsimulator")
         with tarfile.open(archives[-1]) as tar:  # about 0.6 s
-            tar.extractall(root, filter="data")
+            tar.extractall(root, filter="data")  # 0.6-2 s on this machine
     exe = root / "install" / "bin" / "OMSimulator"
     if not exe.is_file() or not (root / "pypkg" / "OMSimulator").is_dir():
         pytest.skip(f"{root} holds no OMSimulator build (install/bin/OMSimulator and pypkg/OMSimulator)")
