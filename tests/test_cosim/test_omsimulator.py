@@ -42,7 +42,7 @@ def omsimulator(tmp_path_factory):
         if not archives:
             pytest.skip(f"needs an OMSimulator build: set SWREG_OMSIMULATOR or provide {SHARED_BUILDS}/*.tar.xz")
         root = tmp_path_factory.mktemp("omsimulator")
-        with tarfile.open(archives[-1]) as tar:  # about 0.6 s
+        with tarfile.open(archives[-1]) as tar:
             tar.extractall(root, filter="data")  # 0.6-2 s on this machine
     exe = root / "install" / "bin" / "OMSimulator"
     if not exe.is_file() or not (root / "pypkg" / "OMSimulator").is_dir():
