@@ -67,7 +67,8 @@ def case(request, tmp_path_factory, example_spec, example_design):
     fmus = export_fmus(example_design, example_spec, out, fmi_version=request.param)
     results = cosimulate(fmus["plant.fmu"], fmus["regulator.fmu"], example_spec.experiment.sigma)
     results.to_csv(out / "results.csv")
-    return {"ssp": fmus["system.ssp"], "results": out / "results.csv", "Ts": example_spec.sampling_time}
+    return {"ssp": fmus["system.ssp"], "results": out / "results.csv", "Ts": example_spec.sampling_time,
+            "fmi_version": request.param}
 
 
 def _run(cmd, cwd):
@@ -115,23 +116,34 @@ def _check_reproduces(path, results_csv, Ts):
         np.testing.assert_allclose(rows[idx, col], ref[ours], rtol=0, atol=TOL, err_msg=ours)
 
 
-def _problem_lines(log):
-    """Every error line, algebraic-loop report and failed SSD validation (the Python API validates the SSD
-    against its SSP 1.0 schemas and warns) in OMSimulator's output."""
-    return [line for line in log.splitlines()
-            if line.startswith("error:") or "Alg. loop" in line or "Failed to validate" in line]
+def _problem_lines(log, fmi_version):
+    """Every error line, failed SSD validation (the Python API validates the SSD against its SSP 1.0 schemas and
+    warns) and algebraic-loop report in OMSimulator's output.
+
+    OMSimulator logs the loops of its initialization graph before the line ``Result file: ...`` and those of its
+    simulation graph after it.  For FMI 3.0 it reads ``<InitialUnknowns>`` (the FMI 2.0 name) where FMI 3.0 writes
+    ``<InitialUnknown>`` (src/OMSimulatorLib/Values.cpp), so it makes every initial unknown depend on every
+    input and reports a spurious initialization loop of plant and regulator: that one is OMSimulator's bug and
+    is let through; a loop in the simulation graph never is.
+    """
+    lines = log.splitlines()
+    start = next((i for i, line in enumerate(lines) if "Result file:" in line), 0)
+    return [line for i, line in enumerate(lines)
+            if line.startswith("error:") or "Failed to validate" in line
+            or ("Alg. loop" in line and (i > start or fmi_version == 2))]
 
 
 def test_cli_as_shipped(omsimulator, case, tmp_path):
     """``OMSimulator system.ssp --stopTime=10 --resultFile=r.csv``: the step comes from the SSD's OpenModelica
     annotation. Needs the FMUs' sliver fix (the master's 100th step of 0.1 ends 2e-14 s short of 10, and today
     every FMU refuses the last step of 2e-14 s with an error line) and, for FMI 3, value references equal to the
-    variables' 1-based positions (else OMSimulator reports a spurious algebraic loop)."""
+    variables' 1-based positions (OMSimulator reads the dependencies as 1-based indices; with today's
+    value references it reports a spurious algebraic loop in its simulation graph)."""
     exe = omsimulator / "install" / "bin" / "OMSimulator"
     rc, log = _run([str(exe), str(case["ssp"]), "--stopTime=10", "--resultFile=r.csv"], tmp_path)
     assert rc == 0, log
     _check_reproduces(tmp_path / "r.csv", case["results"], case["Ts"])
-    assert _problem_lines(log) == [], log
+    assert _problem_lines(log, case["fmi_version"]) == [], log
 
 
 @pytest.mark.xfail(strict=True, reason="OMSimulator v3.0.0.post111's Python API takes no step size from an SSD for "
@@ -143,7 +155,7 @@ def test_api_as_shipped(omsimulator, case, tmp_path):
     rc, log = _run_api(omsimulator, case["ssp"], tmp_path / "r.csv")
     assert rc == 0, log
     _check_reproduces(tmp_path / "r.csv", case["results"], case["Ts"])
-    assert _problem_lines(log) == [], log
+    assert _problem_lines(log, case["fmi_version"]) == [], log
 
 
 def test_api_with_the_step_given(omsimulator, case, tmp_path):
@@ -152,4 +164,4 @@ def test_api_with_the_step_given(omsimulator, case, tmp_path):
     rc, log = _run_api(omsimulator, case["ssp"], tmp_path / "r.csv", step=case["Ts"])
     assert rc == 0, log
     _check_reproduces(tmp_path / "r.csv", case["results"], case["Ts"])
-    assert _problem_lines(log) == [], log
+    assert _problem_lines(log, case["fmi_version"]) == [], log
