@@ -220,7 +220,7 @@ def check_destination(dest, spec, fmi_versions=(2, 3), overwrite=False):
 
 
 def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=None, fmi_versions=(2, 3),
-                      backend=DEFAULT_BACKEND, overwrite=False):
+                      backend=DEFAULT_BACKEND, overwrite=False, exported=None):
     """Write the FMI Cross-Check layout of the plant and the regulator into ``dest``.
 
     Parameters
@@ -235,6 +235,9 @@ def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=Non
     backend : {"native", "pythonfmu"}
     overwrite : bool
         Replace files of an earlier layout; otherwise any existing target is refused before anything is written.
+    exported : dict, optional
+        FMI version -> the dict :func:`cosim.workflows.export_fmus` returned for these same arguments; those
+        FMUs are copied instead of built again (``swreg export --cross-check`` passes the ones it wrote).
 
     Returns
     -------
@@ -255,8 +258,8 @@ def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=Non
     with tempfile.TemporaryDirectory(prefix="swreg-xc-") as tmp:
         built = {}
         for v in fmi_versions:
-            fmus = export_fmus(design, spec, Path(tmp) / f"fmi{v}", x0, xg0, xr0, sigma=sigma, backend=backend,
-                               fmi_version=v)
+            fmus = (exported or {}).get(v) or export_fmus(design, spec, Path(tmp) / f"fmi{v}", x0, xg0, xr0,
+                                                          sigma=sigma, backend=backend, fmi_version=v)
             for comp in ("plant", "regulator"):
                 for platform in fmu_platforms(fmus[f"{comp}.fmu"]):
                     built[(v, platform, comp)] = fmus[f"{comp}.fmu"]

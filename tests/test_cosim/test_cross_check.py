@@ -136,7 +136,7 @@ def test_the_regulator_table_stops_where_rounding_would_take_over(layout, exampl
 
 def test_too_long_an_experiment_is_refused_before_any_build(tmp_path, example_spec, example_design):
     with pytest.raises(OutputError, match="1 MB"):
-        write_cross_check(example_design, example_spec, tmp_path / "xc", sigma=[1] * 10000 + [2] * 10000)
+        write_cross_check(example_design, example_spec, tmp_path / "xc", sigma=[1] * 6000 + [2] * 6000)
     assert not (tmp_path / "xc").exists()
 
 
