@@ -240,9 +240,20 @@ def cmd_export(args, out):
     design = load_design(args.design)
     spec = _spec_for(design, args.spec)
     sigma = _sigma_option(args, spec.n_modes)
+    if args.cross_check is not None:
+        from cosim.interop.cross_check import check_destination
+
+        check_destination(args.cross_check, spec, (args.fmi_version,), args.force)  # before the export writes
     built = export_fmus(design, spec, args.out, args.x0, args.xg0, args.xr0, sigma=sigma,
                         overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
+    if args.cross_check is not None:
+        from cosim.interop.cross_check import write_cross_check
+
+        folders = write_cross_check(design, spec, Path(args.cross_check), args.x0, args.xg0, args.xr0, sigma=sigma,
+                                    fmi_versions=(args.fmi_version,), backend=args.backend, overwrite=args.force,
+                                    exported={args.fmi_version: built})
+        print("wrote the FMI Cross-Check layout: " + ", ".join(str(f) for f in folders), file=out)
     return EXIT_OK
 
 
@@ -339,12 +350,16 @@ COMMANDS = (
       *_STATES, *_sigma("the spec's experiment"), *_SYNTHESIS, *_FMUS), cmd_reproduce),
     ("export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
      ["swreg export design.json -o fmus", "swreg export design.json -o fmus --sigma 1x30,2x40,1x30",
-      "swreg export design.json -o fmus --spec my_system.json --force"],
+      "swreg export design.json -o fmus --spec my_system.json --force",
+      "swreg export design.json -o fmus --cross-check xc   # also the FMI Cross-Check layout in xc/"],
      (_arg("design", help="design JSON file"),
       _arg("--spec", default=None, help="spec JSON file (default: the one inside the design, else the built-in "
                                          "example)"),
       _arg("-o", "--out", required=True, metavar="DIR", help="output folder"),
       _arg("--force", action="store_true", help="overwrite existing FMUs in the folder"),
+      _arg("--cross-check", default=None, metavar="DIR",
+           help="also write the FMI Cross-Check layout of the plant and regulator FMUs (this FMI version, every "
+                "platform they carry) into DIR: FMU, _in.csv, _ref.csv, _ref.opt, ReadMe.md"),
       *_STATES, *_sigma("the spec's experiment, else the built-in example's"), *_FMUS), cmd_export),
     ("simulate", "co-simulate a plant FMU and a regulator FMU",
      ["swreg simulate fmus/plant.fmu fmus/regulator.fmu -o results.csv --plot error.png",
