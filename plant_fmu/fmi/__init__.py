@@ -52,7 +52,8 @@ def check_fmi_version(fmi_version, backend=DEFAULT_BACKEND):
     return int(fmi_version)
 
 
-def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False, fmi_version=DEFAULT_FMI_VERSION):
+def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False, fmi_version=DEFAULT_FMI_VERSION,
+               platforms=None):
     """Write ``model`` as an FMI 2.0 or 3.0 Co-Simulation FMU with the chosen backend.
 
     Parameters
@@ -63,6 +64,11 @@ def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False, fmi_versio
     backend : {"native", "pythonfmu"}
     fmi_version : {2, 3}
         FMI 3.0 (Co-Simulation with Event Mode) needs the native backend.
+    platforms : None, str or sequence of str
+        Native backend: the platforms of the binaries, ``"all"`` (default: x86_64-linux,
+        x86_64-windows, x86_64-darwin, aarch64-darwin, aarch64-linux), ``"host"`` or FMI 3.0
+        platform tuples (see :func:`plant_fmu.fmi.native.find_toolchain`). The pythonfmu
+        backend's FMUs carry pythonfmu's own binaries; the value is only checked.
 
     Returns
     -------
@@ -74,7 +80,9 @@ def export_fmu(model, dest, backend=DEFAULT_BACKEND, overwrite=False, fmi_versio
     if backend == "native":
         from .native import build_native_fmu
 
-        return build_native_fmu(model, dest, fmi_version=fmi_version)
+        return build_native_fmu(model, dest, fmi_version=fmi_version, platforms=platforms)
+    from .platforms import parse_platforms
     from .pythonfmu_backend import build_pythonfmu_fmu
 
+    parse_platforms(platforms)
     return build_pythonfmu_fmu(model, dest)

@@ -14,29 +14,45 @@ Reference-FMUs:
 
 All of them, the FMI headers (taken from the installed fmpy, with their
 BSD-2 licence text) and ``buildDescription.xml`` go into ``sources/``, so any
-tool or platform can rebuild the binary; ``binaries/linux64/<id>.so`` is
-(FMI 3.0: ``binaries/x86_64-linux/<id>.so``) is compiled at export with the system C compiler (``$CC``, else ``cc`` or
-``gcc``), ``-O2``, warning-free under ``-Wall -Wextra``, and needs nothing
-beyond libc and libm.
+tool or platform can rebuild the binary.
+
+The binaries are compiled at export, ``-O2``, warning-free under ``-Wall
+-Wextra``, for the platforms of ``platforms=`` (:mod:`plant_fmu.fmi.platforms`;
+by default all five: x86-64 and aarch64 Linux, x86-64 Windows, x86-64 and arm64
+macOS). :func:`find_toolchain` is the one place that decides which compiler
+builds what: the cross C toolchain of PyPI's ``ziglang`` (``zig cc``, hermetic,
+no SDK) builds every platform, Linux against glibc 2.17; without it the host C
+compiler (:func:`find_compiler`: ``$CC``, else ``cc`` or ``gcc``) builds this
+machine's platform only, with a :class:`~plant_fmu.fmi.platforms.PlatformWarning`
+saying so. Every binary exports only the FMI functions and needs nothing beyond
+the C runtime (glibc's libc and libm; KERNEL32 and the UCRT DLLs; libSystem).
+The platforms are compiled in parallel processes; zig caches its results by
+content hash, so an unchanged FMU is rebuilt in a fraction of a second.
 """
 
 import hashlib
+import importlib.util
 import json
 import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import uuid
+import warnings
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from ..errors import FMUError
 from ..files import install
 from . import fmi2, fmi3
+from .platforms import PLATFORMS, PlatformWarning, host_platform, parse_platforms
 
-__all__ = ["build_native_fmu", "find_compiler", "C_DIR", "compile_flags", "FMI_VERSIONS", "fmi_module"]
+__all__ = ["build_native_fmu", "find_compiler", "find_cross_compiler", "find_toolchain", "C_DIR", "compile_flags",
+           "cross_compile_flags", "FMI_VERSIONS", "fmi_module"]
 
 #: FMI version -> the module with its modelDescription writer, glue, headers and binary folder
 FMI_VERSIONS = {2: fmi2, 3: fmi3}
@@ -105,9 +121,62 @@ def find_compiler():
                    "set CC; '--backend pythonfmu' needs none")
 
 
+def find_cross_compiler():
+    """The cross C compiler command (``zig cc`` of PyPI's ``ziglang``), or None when it is not installed."""
+    spec = importlib.util.find_spec("ziglang")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for folder in spec.submodule_search_locations:
+        for name in ("zig", "zig.exe"):
+            exe = Path(folder) / name
+            if exe.is_file() and os.access(exe, os.X_OK):
+                return [str(exe), "cc"]
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
 def compile_flags():
-    """Flags of the export build (documented in the README)."""
+    """Flags of the host compiler's build (documented in the README)."""
     return ["-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra"]
+
+
+def cross_compile_flags(platform):
+    """Flags of the ``zig cc`` build of ``platform`` (a :class:`~plant_fmu.fmi.platforms.Platform`)."""
+    flags = ["-target", platform.zig_target, "-O2", "-std=c99", "-shared", "-fvisibility=hidden", "-g0", "-s",
+             "-Wall", "-Wextra"]
+    return flags if platform.os == "windows" else flags + ["-fPIC"]
+
+
+def find_toolchain(platforms=None):
+    """Which compiler builds which platform: the one place that decides between ``zig cc`` and ``gcc``.
+
+    Parameters
+    ----------
+    platforms : None, str or sequence of str
+        As :func:`plant_fmu.fmi.platforms.parse_platforms` takes them (default: all five).
+
+    Returns
+    -------
+    tuple of (Platform, list of str)
+        Each platform to build with its compiler command and flags (without sources and output).
+        Without the cross toolchain only this machine's platform, with a
+        :class:`~plant_fmu.fmi.platforms.PlatformWarning` naming the platforms left out.
+
+    Raises
+    ------
+    FMUError
+        An unknown platform, or no compiler at all.
+    """
+    wanted = parse_platforms(platforms)
+    zig = find_cross_compiler()
+    host = host_platform()
+    if zig is not None:
+        return tuple((p, zig + cross_compile_flags(p)) if p.tuple in PLATFORMS else (p, find_compiler() +
+                     compile_flags()) for p in wanted)
+    left_out = [p.tuple for p in wanted if p != host]
+    if left_out:
+        warnings.warn(f"no cross C toolchain (pip install ziglang): building the {host.tuple} binary only, not "
+                      f"{', '.join(left_out)}", PlatformWarning, stacklevel=3)
+    return ((host, find_compiler() + compile_flags()),)
 
 
 def _config_header(model, guid):
@@ -191,22 +260,49 @@ def write_sources(model, sources_dir, guid, version=fmi2):
     return c_files
 
 
-def compile_binary(sources_dir, c_files, target, compiler=None):
-    """Compile ``c_files`` of ``sources_dir`` into the shared library ``target``."""
-    cmd = (compiler or find_compiler()) + compile_flags() + ["-I", str(sources_dir), "-o", str(target)] + \
-        [str(Path(sources_dir) / f) for f in c_files] + ["-lm"]
-    Path(target).parent.mkdir(parents=True, exist_ok=True)
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise FMUError(f"the C compiler could not be run ({' '.join(cmd[:1])}): {exc}") from None
-    if r.returncode != 0:
-        first = (r.stderr.strip().splitlines() or ["(no output)"])
-        raise FMUError(f"the C compiler failed building {Path(target).name}: {first[0]}")
+def compile_binary(sources_dir, c_files, target, compiler=None, libs=("-lm",)):
+    """Compile ``c_files`` of ``sources_dir`` into the shared library ``target``.
+
+    ``compiler`` is the command with its flags (an entry of :func:`find_toolchain`), by default
+    the host compiler with :func:`compile_flags`; ``libs`` are linked last. The compiler runs in
+    a scratch folder, and only the library is kept (no import library or debug database).
+    """
+    target = Path(target)
+    cmd = list(compiler or (find_compiler() + compile_flags()))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="swreg_cc_") as scratch:
+        out = Path(scratch) / target.name
+        cmd += ["-I", str(Path(sources_dir).resolve()), "-o", str(out)] + \
+            [str((Path(sources_dir) / f).resolve()) for f in c_files] + list(libs)
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=scratch)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise FMUError(f"the C compiler could not be run ({' '.join(cmd[:1])}): {exc}") from None
+        if r.returncode != 0:
+            first = (r.stderr.strip().splitlines() or ["(no output)"])
+            raise FMUError(f"the C compiler failed building {target.parent.name}/{target.name}: {first[0]}")
+        shutil.move(str(out), str(target))
     return r.stderr
 
 
-def build_native_fmu(model, dest, fmi_version=2):
+def compile_binaries(sources_dir, c_files, root, model_identifier, fmi_version, toolchain):
+    """Compile one binary per entry of ``toolchain`` into ``root/binaries/``, in parallel processes.
+
+    Returns the binaries' paths relative to ``root``, in the order of ``toolchain``."""
+    def build(entry):
+        platform, compiler = entry
+        rel = platform.binary_path(fmi_version, model_identifier)
+        compile_binary(sources_dir, c_files, Path(root) / rel, compiler, () if platform.os == "windows" else ("-lm",))
+        return rel
+
+    workers = max(1, min(len(toolchain), os.cpu_count() or 1))
+    if workers == 1:
+        return [build(entry) for entry in toolchain]
+    with ThreadPoolExecutor(max_workers=workers) as pool:  # each job waits on its compiler process
+        return list(pool.map(build, toolchain))
+
+
+def build_native_fmu(model, dest, fmi_version=2, platforms=None):
     """Generate, compile and zip one native FMU into ``dest`` (written atomically).
 
     Parameters
@@ -215,6 +311,9 @@ def build_native_fmu(model, dest, fmi_version=2):
     dest : path
     fmi_version : {2, 3}
         FMI 2.0 or FMI 3.0 Co-Simulation (with Event Mode).
+    platforms : None, str or sequence of str
+        The binaries' platforms (see :func:`find_toolchain`): ``"all"`` (default, or the
+        environment variable ``SWREG_PLATFORMS``), ``"host"`` or FMI 3.0 platform tuples.
 
     Returns
     -------
@@ -224,7 +323,7 @@ def build_native_fmu(model, dest, fmi_version=2):
 
     version = fmi_module(fmi_version)
     dest = Path(dest)
-    compiler = find_compiler()
+    toolchain = find_toolchain(platforms)
     guid = _guid(model, version)
     with tempfile.TemporaryDirectory(prefix="swreg_native_") as tmp:
         root = Path(tmp) / "fmu"
@@ -232,8 +331,7 @@ def build_native_fmu(model, dest, fmi_version=2):
         xml = version.model_description_xml(model.interface, guid, model.model_identifier, c_files,
                                             f"swreg {__version__}")
         (root / "modelDescription.xml").write_bytes(xml)
-        compile_binary(root / "sources", c_files, root / "binaries" / version.BINARY_DIR /
-                       f"{model.model_identifier}.so", compiler)
+        compile_binaries(root / "sources", c_files, root, model.model_identifier, int(fmi_version), toolchain)
         staged = Path(tmp) / dest.name
         with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
             for path in sorted(root.rglob("*")):

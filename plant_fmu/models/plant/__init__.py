@@ -77,7 +77,7 @@ def plant_model(spec, x0=None, xg0=None, stop_time=None):
 
 
 def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND,
-                    fmi_version=DEFAULT_FMI_VERSION):
+                    fmi_version=DEFAULT_FMI_VERSION, platforms=None):
     """Export the switching plant with its exosystem as ``plant.fmu``.
 
     Parameters
@@ -95,6 +95,9 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
         or pythonfmu (needs Python and numpy in the host at run time).
     fmi_version : {2, 3}
         FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
+    platforms : None, str or sequence of str
+        Native backend: the binaries' platforms, ``"all"`` (default), ``"host"`` or FMI 3.0
+        platform tuples (see :func:`plant_fmu.fmi.export_fmu`).
 
     Returns
     -------
@@ -105,4 +108,4 @@ def build_plant_fmu(spec, dest, x0=None, xg0=None, overwrite=False, stop_time=No
     The variables are declared once in :func:`plant_interface`.
     """
     return export_fmu(plant_model(spec, x0, xg0, stop_time), dest, backend=backend, overwrite=overwrite,
-                      fmi_version=fmi_version)
+                      fmi_version=fmi_version, platforms=platforms)

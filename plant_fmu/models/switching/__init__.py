@@ -44,7 +44,7 @@ def switching_model(sigma, sampling_time):
 
 
 def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=False, backend=DEFAULT_BACKEND,
-                        fmi_version=DEFAULT_FMI_VERSION):
+                        fmi_version=DEFAULT_FMI_VERSION, platforms=None):
     """Export a switching signal as ``switching.fmu`` (Integer output ``sigma``).
 
     Parameters
@@ -60,9 +60,12 @@ def build_switching_fmu(sigma, sampling_time, dest, n_modes=None, overwrite=Fals
     backend : {"native", "pythonfmu"}
     fmi_version : {2, 3}
         FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
+    platforms : None, str or sequence of str
+        Native backend: the binaries' platforms, ``"all"`` (default), ``"host"`` or FMI 3.0
+        platform tuples (see :func:`plant_fmu.fmi.export_fmu`).
     """
     sigma = as_sigma(sigma, n_modes)
     if not (np.isfinite(sampling_time) and sampling_time > 0):
         raise SpecError(f"sampling time must be a positive number of seconds; got {sampling_time!r}")
     return export_fmu(switching_model(sigma.tolist(), sampling_time), dest, backend=backend, overwrite=overwrite,
-                      fmi_version=fmi_version)
+                      fmi_version=fmi_version, platforms=platforms)

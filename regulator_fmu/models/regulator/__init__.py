@@ -68,7 +68,7 @@ def regulator_model(design, xr0=None, stop_time=None):
 
 
 def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None, backend=DEFAULT_BACKEND,
-                        fmi_version=DEFAULT_FMI_VERSION):
+                        fmi_version=DEFAULT_FMI_VERSION, platforms=None):
     """Export a regulator design as ``regulator.fmu``.
 
     Parameters
@@ -84,10 +84,13 @@ def build_regulator_fmu(design, dest, xr0=None, overwrite=False, stop_time=None,
         Generated C (default) or pythonfmu.
     fmi_version : {2, 3}
         FMI 2.0 (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only).
+    platforms : None, str or sequence of str
+        Native backend: the binaries' platforms, ``"all"`` (default), ``"host"`` or FMI 3.0
+        platform tuples (see :func:`plant_fmu.fmi.export_fmu`).
 
     Notes
     -----
     The variables are declared once in :func:`regulator_interface`.
     """
     return export_fmu(regulator_model(design, xr0, stop_time), dest, backend=backend, overwrite=overwrite,
-                      fmi_version=fmi_version)
+                      fmi_version=fmi_version, platforms=platforms)
