@@ -161,6 +161,14 @@ def _add_fmi_version_option(p):
                         "only); the master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows")
 
 
+def _add_platforms_option(p):
+    p.add_argument("--platforms", default=None, metavar="LIST",
+                   help="the native FMUs' binary platforms: 'all' (default, or $SWREG_PLATFORMS: x86_64-linux, "
+                        "x86_64-windows, x86_64-darwin, aarch64-darwin, aarch64-linux), 'host', or a comma list "
+                        "of those FMI 3.0 platform tuples; all but the host's need the cross C toolchain "
+                        "(pip install ziglang)")
+
+
 class _Formatter(argparse.RawDescriptionHelpFormatter):
     pass
 
@@ -277,6 +285,7 @@ def build_parser():
     _add_synthesis_options(p)
     _add_backend_option(p)
     _add_fmi_version_option(p)
+    _add_platforms_option(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = _command(sub, "export", "build plant.fmu, regulator.fmu, switching.fmu and system.ssp from a design",
@@ -291,6 +300,7 @@ def build_parser():
     _add_sigma_options(p, "the spec's experiment, else the built-in example's")
     _add_backend_option(p)
     _add_fmi_version_option(p)
+    _add_platforms_option(p)
     p.set_defaults(func=cmd_export)
 
     p = _command(sub, "simulate", "co-simulate a plant FMU and a regulator FMU",
@@ -444,7 +454,7 @@ def cmd_reproduce(args, out):
     with TerminalProgress() as progress:
         result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
                            xr0=args.xr0, sigma=sigma, force=args.force, progress=progress, backend=args.backend,
-                           fmi_version=args.fmi_version)
+                           fmi_version=args.fmi_version, platforms=args.platforms)
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -458,7 +468,8 @@ def cmd_export(args, out):
     spec = _spec_for(design, args.spec)
     sigma = _sigma_option(args, spec.n_modes)
     built = export_fmus(design, spec, Path(args.out), args.x0, args.xg0, args.xr0, sigma=sigma,
-                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
+                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version,
+                        platforms=args.platforms)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     return EXIT_OK
 

@@ -99,28 +99,34 @@ def _experiment_sigma(spec, sigma, fallback_to_example):
     raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
 
 
-def _check_backend_tools(backend, fmi_version):
-    """The backend and FMI version checked, and for the native backend a C compiler found, before any work.
+def _check_backend_tools(backend, fmi_version, platforms=None):
+    """The backend, FMI version and platforms checked, and for the native backend the compilers found, before
+    any work (without the cross toolchain: one warning that only the host platform is built).
 
-    Returns the FMI version as an int."""
+    Returns the FMI version as an int and the platforms as a tuple of FMI 3.0 platform tuples."""
+    from plant_fmu.fmi.platforms import parse_platforms
+
     check_backend(backend)
     fmi_version = check_fmi_version(fmi_version, backend)
+    chosen = tuple(p.tuple for p in parse_platforms(platforms))
     if backend == "native":
-        from plant_fmu.fmi.native import find_compiler
+        from plant_fmu.fmi.native import find_toolchain
 
-        find_compiler()
-    return fmi_version
+        chosen = tuple(p.tuple for p, _ in find_toolchain(chosen))
+    return fmi_version, chosen
 
 
 def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False,
-                backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
+                backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION, *, platforms=None):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
     ``sigma`` (any form :func:`plant_fmu.signals.as_sigma` accepts) defaults
     to the spec's experiment signal, else the built-in example's.  ``backend``
     is ``"native"`` (generated C, the default: needs a C compiler now, nothing
     at run time) or ``"pythonfmu"``; ``fmi_version`` is 2 (default) or 3 (FMI
-    3.0 Co-Simulation with Event Mode, native backend only).  Everything
+    3.0 Co-Simulation with Event Mode, native backend only); ``platforms``
+    the native binaries' platforms (``"all"``, the default, ``"host"`` or FMI 3.0
+    platform tuples; see :func:`plant_fmu.fmi.export_fmu`).  Everything
     is checked first (design against spec, σ against the modes, initial
     states, the four targets: existing ones are refused unless ``overwrite``);
     the files are built in a staging folder and moved into place only when all
@@ -133,7 +139,7 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
 
     from cosim.interop.ssp import write_ssp
 
-    fmi_version = _check_backend_tools(backend, fmi_version)
+    fmi_version, platforms = _check_backend_tools(backend, fmi_version, platforms)
     out_dir = Path(out_dir)
     design.check_against(spec)
     sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
@@ -142,7 +148,7 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
     targets = {name: out_dir / name for name in EXPORT_FILES}
     with staged(targets.values(), force=overwrite) as stage:
         tmp = {name: stage[path] for name, path in targets.items()}
-        versions = {"backend": backend, "fmi_version": fmi_version}
+        versions = {"backend": backend, "fmi_version": fmi_version, "platforms": platforms}
         build_plant_fmu(spec, tmp["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, **versions)
         build_regulator_fmu(design, tmp["regulator.fmu"], xr0=xr0, stop_time=stop, **versions)
         build_switching_fmu(sigma.tolist(), spec.sampling_time, tmp["switching.fmu"], spec.n_modes, **versions)
@@ -163,7 +169,7 @@ def _reporter(progress):
 
 
 def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, xr0=None, sigma=None,
-              force=False, progress=True, backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
+              force=False, progress=True, backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION, *, platforms=None):
     """Run the paper's experiment end to end.
 
     Synthesize a regulator for ``spec`` (the built-in example by default),
@@ -195,6 +201,9 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     fmi_version : {2, 3}
         FMI 2.0 (default) or FMI 3.0 FMUs; FMI 3.0 FMUs are co-simulated in
         Event Mode, a calling sequence the standard allows.
+    platforms : None, str or sequence of str
+        The native FMUs' binary platforms: ``"all"`` (default, or ``$SWREG_PLATFORMS``),
+        ``"host"`` or FMI 3.0 platform tuples (see :func:`plant_fmu.fmi.export_fmu`).
 
     Returns
     -------
@@ -217,7 +226,8 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     from cosim.plots import plot_error
 
     report_phase = _reporter(progress)
-    fmi_version = _check_backend_tools(backend, fmi_version)  # before any synthesis: the export would fail after it
+    # before any synthesis: the export would fail after it
+    fmi_version, platforms = _check_backend_tools(backend, fmi_version, platforms)
     spec = default_spec() if spec is None else spec
     options = SynthesisOptions() if options is None else options
     out_dir = _prepare_out_dir(out_dir, force)
@@ -242,7 +252,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         design.save(tmp["design.json"])
         report_phase("building FMUs")
         export_fmus(design, spec, tmp["plant.fmu"].parent, x0, xg0, xr0, sigma=sigma, backend=backend,
-                    fmi_version=fmi_version)
+                    fmi_version=fmi_version, platforms=platforms)
         report_phase("co-simulating")
         results = cosimulate(tmp["plant.fmu"], tmp["regulator.fmu"], sigma,
                              progress=bool(progress) and not callable(progress))
@@ -255,6 +265,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
             "spec": spec.name,
             "fmu_backend": backend,
             "fmi_version": f"{fmi_version}.0",
+            "fmu_platforms": list(platforms) if backend == "native" else None,
             "sampling_time_s": spec.sampling_time,
             "samples": len(results),
             "sigma": {"per_sample": [int(s) for s in sigma]},
