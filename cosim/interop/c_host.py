@@ -1,11 +1,15 @@
-"""Support for the C hosts (shipped in ``cosim/host/``): extract the FMUs, write their config.
+"""Support for the C hosts (shipped in ``cosim/interop/host/``): build them, extract the FMUs, write their config.
 
-``swreg_fmi_host.c`` runs FMI 2.0 FMUs in the exact order (outside the FMI 2.0
+``swreg_fmi2_host.c`` runs FMI 2.0 FMUs in the exact order (outside the FMI 2.0
 calling sequence, relying on swreg's FMUs); ``swreg_fmi3_host.c`` runs FMI 3.0
-FMUs in Event Mode (the paper's loop as FMI 3.0 allows).  Both read the same
-config.
+FMUs in Event Mode (the paper's loop as FMI 3.0 allows).  Both include
+``swreg_host.h`` (loading a binary on Windows and POSIX, the config parser) and
+build for any platform of :data:`plant_fmu.fmi.platforms.PLATFORMS`: with the
+host C compiler for this machine, with ``zig cc`` for the others
+(:func:`compile_host`).
 """
 
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -15,10 +19,42 @@ from plant_fmu.errors import FMUError
 
 from plant_fmu.fmi.interface import PLANT_ROLE, REGULATOR_ROLE, groups_of
 
-__all__ = ["write_host_config", "HOST_SOURCE", "HOST3_SOURCE"]
+__all__ = ["write_host_config", "compile_host", "HOST_SOURCE", "HOST3_SOURCE", "HOST_HEADER"]
 
 HOST_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi2_host.c"
 HOST3_SOURCE = Path(__file__).resolve().parent / "host" / "swreg_fmi3_host.c"
+HOST_HEADER = Path(__file__).resolve().parent / "host" / "swreg_host.h"
+
+
+def compile_host(source, exe, platform=None):
+    """Compile the C host ``source`` into ``exe`` for ``platform`` (an FMI 3.0 tuple; default this machine).
+
+    This machine's platform is built with the host C compiler (``-ldl``), any other with
+    ``zig cc`` (Linux against glibc 2.17), as :func:`plant_fmu.fmi.native.find_toolchain`
+    decides for the FMUs. Returns ``exe``.
+
+    Raises
+    ------
+    FMUError
+        An unknown platform, no compiler for it, or a failed build (with the compiler's first line).
+    """
+    from plant_fmu.fmi.native import find_compiler, find_cross_compiler
+    from plant_fmu.fmi.platforms import host_platform, parse_platforms
+
+    target = parse_platforms(platform or "host")[0]
+    flags = ["-O2", "-Wall", "-Wextra", "-o", str(exe), str(source)]
+    if target == host_platform():
+        cmd = find_compiler() + flags + (["-ldl"] if target.os == "linux" else [])
+    else:
+        zig = find_cross_compiler()
+        if zig is None:
+            raise FMUError(f"building a C host for {target.tuple} needs the cross C toolchain: pip install ziglang")
+        cmd = zig + ["-target", target.zig_target] + flags
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        raise FMUError(f"building {Path(source).name} for {target.tuple} failed: "
+                       f"{(r.stderr.strip().splitlines() or ['(no output)'])[0]}")
+    return Path(exe)
 
 
 def write_host_config(plant_fmu, regulator_fmu, sigma, workdir, timing=False):

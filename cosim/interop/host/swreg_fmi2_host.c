@@ -2,29 +2,21 @@
  * swreg_fmi_host: a minimal non-Python FMI 2.0 co-simulation host for swreg's FMUs.
  *
  * It loads the plant and regulator FMUs (already extracted) through the FMI 2.0 C API
- * (dlopen of binaries/linux64/<modelIdentifier>.so), runs the closed loop
+ * (binaries/<platform>/<modelIdentifier>.<ext> of the platform it is built for), runs the closed loop
  * "read e(k), set the regulator's e, read u(k), set the plant's u, step both" and prints
  * one line per sample: k, then e[1..p] with 17 significant digits.
  *
- * Usage: swreg_fmi_host CONFIG
- * CONFIG is a text file of "key values..." lines (written by the tests or by hand):
- *   plant_dir DIR / plant_id ID / plant_guid GUID   (extracted FMU folder, modelIdentifier, guid)
- *   reg_dir DIR / reg_id ID / reg_guid GUID
- *   p P / m M / ts TS
- *   plant_sigma VR / plant_e VR.. / plant_u VR..
- *   reg_sigma VR / reg_e VR.. / reg_u VR..
- *   sigma S0 S1 ... (one mode per sample)
- *   timing 1       (optional: print only the last sample, then "ns_per_sample X" for the loop alone)
+ * Usage: swreg_fmi_host CONFIG   (the config of swreg_host.h, written by cosim.interop.c_host.write_host_config)
  * pythonfmu FMUs need libpython preloaded and PYTHONHOME/PYTHONPATH set: see `swreg doctor`.
- * Build: gcc -O2 -o swreg_fmi_host swreg_fmi_host.c -ldl  (the file ships in swreg as cosim/host/)
+ * Build (the files ship in swreg as cosim/interop/host/):
+ *   gcc -O2 -o swreg_fmi_host swreg_fmi2_host.c -ldl
+ *   zig cc -target x86_64-windows-gnu -O2 -o swreg_fmi_host.exe swreg_fmi2_host.c   (any platform of swreg_host.h)
  */
 #define _POSIX_C_SOURCE 200809L
-#include <dlfcn.h>
+#define SWREG_HOST_NAME "swreg_fmi_host"
 #include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
+
+#include "swreg_host.h"
 
 /* The FMI 2.0 types this host needs, declared as the standard defines them. */
 typedef void *fmi2Component;
@@ -67,9 +59,6 @@ typedef struct {
     DoStep do_step;
 } Fmu;
 
-#define MAXV 64
-#define MAXK 1000000
-
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
     (void)env;
@@ -82,22 +71,9 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(ap);
 }
 
-static void die(const char *what, const char *detail) {
-    fprintf(stderr, "swreg_fmi_host: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
-    exit(2);
-}
-
-static void *sym(void *lib, const char *name) {
-    void *f = dlsym(lib, name);
-    if (!f) die("missing FMI function", name);
-    return f;
-}
-
 static void load(Fmu *f, const char *dir, const char *id, const char *guid, const char *instance) {
-    char path[4096], uri[4200];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) die("cannot load the FMU binary (a pythonfmu FMU needs libpython preloaded: see swreg doctor)", dlerror());
+    char uri[4200];
+    f->lib = host_load_library(dir, SWREG_FMI2_PLATFORM, id);
     f->instantiate = (Instantiate)sym(f->lib, "fmi2Instantiate");
     f->setup = (SetupExperiment)sym(f->lib, "fmi2SetupExperiment");
     f->enter_init = (Simple)sym(f->lib, "fmi2EnterInitializationMode");
@@ -116,57 +92,21 @@ static void load(Fmu *f, const char *dir, const char *id, const char *guid, cons
     if (f->enter_init(f->c) > fmi2Warning || f->exit_init(f->c) > fmi2Warning) die("initialization failed for", dir);
 }
 
-static int read_list(char *rest, fmi2ValueReference *out) {
-    int n = 0;
-    for (char *t = strtok(rest, " \t\n"); t && n < MAXV; t = strtok(NULL, " \t\n")) out[n++] = (fmi2ValueReference)atol(t);
-    return n;
-}
-
 int main(int argc, char **argv) {
     if (argc != 2) die("usage: swreg_fmi_host CONFIG", NULL);
-    FILE *cfg = fopen(argv[1], "r");
-    if (!cfg) die("cannot open", argv[1]);
-    char pdir[4096] = "", pid[256] = "", pguid[256] = "", rdir[4096] = "", rid[256] = "", rguid[256] = "";
-    int p = 0, m = 0, K = 0, timing = 0;
-    double ts = 0.0;
-    fmi2ValueReference ps[1], pe[MAXV], pu[MAXV], rs[1], re[MAXV], ru[MAXV];
-    int *sigma = malloc(sizeof(int) * MAXK);
-    static char line[1 << 22];
-    while (fgets(line, sizeof line, cfg)) {
-        char key[64];
-        int off = 0;
-        if (sscanf(line, "%63s %n", key, &off) != 1) continue;
-        char *rest = line + off;
-        rest[strcspn(rest, "\n")] = 0;
-        if (!strcmp(key, "plant_dir")) strncpy(pdir, rest, sizeof pdir - 1);
-        else if (!strcmp(key, "plant_id")) strncpy(pid, rest, sizeof pid - 1);
-        else if (!strcmp(key, "plant_guid")) strncpy(pguid, rest, sizeof pguid - 1);
-        else if (!strcmp(key, "reg_dir")) strncpy(rdir, rest, sizeof rdir - 1);
-        else if (!strcmp(key, "reg_id")) strncpy(rid, rest, sizeof rid - 1);
-        else if (!strcmp(key, "reg_guid")) strncpy(rguid, rest, sizeof rguid - 1);
-        else if (!strcmp(key, "p")) p = atoi(rest);
-        else if (!strcmp(key, "m")) m = atoi(rest);
-        else if (!strcmp(key, "ts")) ts = atof(rest);
-        else if (!strcmp(key, "timing")) timing = atoi(rest);
-        else if (!strcmp(key, "plant_sigma")) read_list(rest, ps);
-        else if (!strcmp(key, "plant_e")) read_list(rest, pe);
-        else if (!strcmp(key, "plant_u")) read_list(rest, pu);
-        else if (!strcmp(key, "reg_sigma")) read_list(rest, rs);
-        else if (!strcmp(key, "reg_e")) read_list(rest, re);
-        else if (!strcmp(key, "reg_u")) read_list(rest, ru);
-        else if (!strcmp(key, "sigma")) {
-            for (char *t = strtok(rest, " \t"); t && K < MAXK; t = strtok(NULL, " \t")) sigma[K++] = atoi(t);
-        } else die("unknown key in the config", key);
-    }
-    fclose(cfg);
-    if (p <= 0 || m <= 0 || p > MAXV || m > MAXV || ts <= 0 || K == 0) die("incomplete config", argv[1]);
+    HostConfig c;
+    host_read_config(argv[1], &c);
+    const int p = c.p, m = c.m, K = c.K, timing = c.timing;
+    const double ts = c.ts;
+    const int *sigma = c.sigma;
+    const fmi2ValueReference *ps = c.plant.sigma, *pe = c.plant.e, *pu = c.plant.u;
+    const fmi2ValueReference *rs = c.reg.sigma, *re = c.reg.e, *ru = c.reg.u;
 
     Fmu plant, reg;
-    load(&plant, pdir, pid, pguid, "plant");
-    load(&reg, rdir, rid, rguid, "regulator");
+    load(&plant, c.plant.dir, c.plant.id, c.plant.guid, "plant");
+    load(&reg, c.reg.dir, c.reg.id, c.reg.guid, "regulator");
     double e[MAXV], u[MAXV];
-    struct timespec t_start, t_end;
-    clock_gettime(CLOCK_MONOTONIC, &t_start);
+    double t_start = host_now_ns();
     for (int k = 0; k < K; k++) {
         double t = k * ts; /* from the integer counter, never accumulated */
         fmi2Integer s = sigma[k];
@@ -186,14 +126,11 @@ int main(int argc, char **argv) {
             return 1;
         }
     }
-    clock_gettime(CLOCK_MONOTONIC, &t_end);
-    if (timing)
-        printf("ns_per_sample %.3f\n",
-               ((double)(t_end.tv_sec - t_start.tv_sec) * 1e9 + (double)(t_end.tv_nsec - t_start.tv_nsec)) / K);
+    if (timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / K);
     plant.terminate(plant.c);
     reg.terminate(reg.c);
     plant.free_instance(plant.c);
     reg.free_instance(reg.c);
-    free(sigma);
+    free(c.sigma);
     return 0;
 }

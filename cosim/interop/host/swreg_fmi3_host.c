@@ -2,22 +2,23 @@
  * swreg_fmi3_host: a minimal non-Python FMI 3.0 co-simulation host for swreg's FMUs (swreg, MIT licence).
  *
  * It loads the plant and regulator FMUs (already extracted) through the FMI 3.0 C API
- * (dlopen of binaries/x86_64-linux/<modelIdentifier>.so), instantiates them with eventModeUsed = true and
+ * (binaries/<platform>/<modelIdentifier>.<ext> of the platform it is built for), instantiates them with eventModeUsed = true and
  * runs the paper's loop in Event Mode, a calling sequence FMI 3.0 allows:
  *   at each sample: fmi3EnterEventMode (from the second sample on), set sigma, get e, set the regulator's
  *   e, get u, set the plant's u, fmi3UpdateDiscreteStates (again while an FMU asks for it),
  *   fmi3EnterStepMode, fmi3DoStep
  * and prints one line per sample: k, then e[1..p] with 17 significant digits.
  *
- * Usage: swreg_fmi3_host CONFIG   (the config of swreg_fmi_host.c, written by cosim.c_host.write_host_config)
- * Build: gcc -O2 -o swreg_fmi3_host swreg_fmi3_host.c -ldl  (the file ships in swreg as cosim/host/)
+ * Usage: swreg_fmi3_host CONFIG   (the config of swreg_host.h, written by cosim.interop.c_host.write_host_config)
+ * Build (the files ship in swreg as cosim/interop/host/):
+ *   gcc -O2 -o swreg_fmi3_host swreg_fmi3_host.c -ldl
+ *   zig cc -target aarch64-linux-gnu.2.17 -O2 -o swreg_fmi3_host swreg_fmi3_host.c   (any platform of swreg_host.h)
  */
-#include <dlfcn.h>
+#define _POSIX_C_SOURCE 200809L
+#define SWREG_HOST_NAME "swreg_fmi3_host"
 #include <stdbool.h>
-#include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
+
+#include "swreg_host.h"
 
 /* The FMI 3.0 types this host needs, declared as the standard defines them. */
 typedef void *fmi3Instance;
@@ -59,8 +60,6 @@ typedef struct {
     DoStep do_step;
 } Fmu;
 
-#define MAXV 64
-#define MAXK 1000000
 #define MAX_ITERATIONS 50
 
 static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
@@ -68,17 +67,6 @@ static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3Stri
     if (status == fmi3OK) return;
     fprintf(stderr, "[%s] %s (%s): %s\n", name, category ? category : "", status >= fmi3Error ? "error" : "warning",
             message);
-}
-
-static void die(const char *what, const char *detail) {
-    fprintf(stderr, "swreg_fmi3_host: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
-    exit(2);
-}
-
-static void *sym(void *lib, const char *name) {
-    void *f = dlsym(lib, name);
-    if (!f) die("missing FMI function", name);
-    return f;
 }
 
 static void check(fmi3Status status, const Fmu *f, const char *call) {
@@ -89,10 +77,8 @@ static void check(fmi3Status status, const Fmu *f, const char *call) {
 }
 
 static void load(Fmu *f, const char *dir, const char *id, const char *token, const char *instance) {
-    char path[4096], resources[4200];
-    snprintf(path, sizeof path, "%s/binaries/x86_64-linux/%s.so", dir, id);
-    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) die("cannot load the FMU binary", dlerror());
+    char resources[4200];
+    f->lib = host_load_library(dir, SWREG_FMI3_PLATFORM, id);
     f->name = instance;
     Instantiate instantiate = (Instantiate)sym(f->lib, "fmi3InstantiateCoSimulation");
     EnterInit enter_init = (EnterInit)sym(f->lib, "fmi3EnterInitializationMode");
@@ -124,54 +110,21 @@ static int update(const Fmu *f) {
     return again ? 1 : 0;
 }
 
-static void read_list(char *rest, fmi3ValueReference *out) {
-    int n = 0;
-    for (char *t = strtok(rest, " \t\n"); t && n < MAXV; t = strtok(NULL, " \t\n")) out[n++] = (fmi3ValueReference)atol(t);
-}
-
 int main(int argc, char **argv) {
     if (argc != 2) die("usage: swreg_fmi3_host CONFIG", NULL);
-    FILE *cfg = fopen(argv[1], "r");
-    if (!cfg) die("cannot open", argv[1]);
-    char pdir[4096] = "", pid[256] = "", ptok[256] = "", rdir[4096] = "", rid[256] = "", rtok[256] = "";
-    int p = 0, m = 0, K = 0;
-    double ts = 0.0;
-    fmi3ValueReference ps[MAXV], pe[MAXV], pu[MAXV], rs[MAXV], re[MAXV], ru[MAXV];
-    int *sigma = malloc(sizeof(int) * MAXK);
-    static char line[1 << 22];
-    if (!sigma) die("out of memory", NULL);
-    while (fgets(line, sizeof line, cfg)) {
-        char key[64];
-        int off = 0;
-        if (sscanf(line, "%63s %n", key, &off) != 1) continue;
-        char *rest = line + off;
-        rest[strcspn(rest, "\n")] = 0;
-        if (!strcmp(key, "plant_dir")) strncpy(pdir, rest, sizeof pdir - 1);
-        else if (!strcmp(key, "plant_id")) strncpy(pid, rest, sizeof pid - 1);
-        else if (!strcmp(key, "plant_guid")) strncpy(ptok, rest, sizeof ptok - 1);
-        else if (!strcmp(key, "reg_dir")) strncpy(rdir, rest, sizeof rdir - 1);
-        else if (!strcmp(key, "reg_id")) strncpy(rid, rest, sizeof rid - 1);
-        else if (!strcmp(key, "reg_guid")) strncpy(rtok, rest, sizeof rtok - 1);
-        else if (!strcmp(key, "p")) p = atoi(rest);
-        else if (!strcmp(key, "m")) m = atoi(rest);
-        else if (!strcmp(key, "ts")) ts = atof(rest);
-        else if (!strcmp(key, "plant_sigma")) read_list(rest, ps);
-        else if (!strcmp(key, "plant_e")) read_list(rest, pe);
-        else if (!strcmp(key, "plant_u")) read_list(rest, pu);
-        else if (!strcmp(key, "reg_sigma")) read_list(rest, rs);
-        else if (!strcmp(key, "reg_e")) read_list(rest, re);
-        else if (!strcmp(key, "reg_u")) read_list(rest, ru);
-        else if (!strcmp(key, "sigma")) {
-            for (char *t = strtok(rest, " \t"); t && K < MAXK; t = strtok(NULL, " \t")) sigma[K++] = atoi(t);
-        } else die("unknown key in the config", key);
-    }
-    fclose(cfg);
-    if (p <= 0 || m <= 0 || p > MAXV || m > MAXV || ts <= 0 || K == 0) die("incomplete config", argv[1]);
+    HostConfig c;
+    host_read_config(argv[1], &c);
+    const int p = c.p, m = c.m, K = c.K, timing = c.timing;
+    const double ts = c.ts;
+    const int *sigma = c.sigma;
+    const fmi3ValueReference *ps = c.plant.sigma, *pe = c.plant.e, *pu = c.plant.u;
+    const fmi3ValueReference *rs = c.reg.sigma, *re = c.reg.e, *ru = c.reg.u;
 
     Fmu plant, reg;
-    load(&plant, pdir, pid, ptok, "plant");
-    load(&reg, rdir, rid, rtok, "regulator");
+    load(&plant, c.plant.dir, c.plant.id, c.plant.guid, "plant");
+    load(&reg, c.reg.dir, c.reg.id, c.reg.guid, "regulator");
     double e[MAXV], u[MAXV];
+    double t_start = host_now_ns();
     for (int k = 0; k < K; k++) {
         double t = k * ts; /* from the integer counter, never accumulated */
         fmi3Int32 s = sigma[k];
@@ -191,9 +144,11 @@ int main(int argc, char **argv) {
             if (!again) break;
             if (it + 1 >= MAX_ITERATIONS) die("the event iteration does not end", NULL);
         }
-        printf("%d", k);
-        for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
-        printf("\n");
+        if (!timing || k == K - 1) {
+            printf("%d", k);
+            for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
+            printf("\n");
+        }
         check(plant.enter_step(plant.c), &plant, "fmi3EnterStepMode");
         check(reg.enter_step(reg.c), &reg, "fmi3EnterStepMode");
         fmi3Boolean event = false, stop = false, early = false;
@@ -201,10 +156,11 @@ int main(int argc, char **argv) {
         check(plant.do_step(plant.c, t, ts, true, &event, &stop, &early, &reached), &plant, "fmi3DoStep");
         check(reg.do_step(reg.c, t, ts, true, &event, &stop, &early, &reached), &reg, "fmi3DoStep");
     }
+    if (timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / K);
     plant.terminate(plant.c);
     reg.terminate(reg.c);
     plant.free_instance(plant.c);
     reg.free_instance(reg.c);
-    free(sigma);
+    free(c.sigma);
     return 0;
 }
