@@ -292,6 +292,8 @@ def compile_binaries(sources_dir, c_files, root, model_identifier, fmi_version, 
     def build(entry):
         platform, compiler = entry
         rel = platform.binary_path(fmi_version, model_identifier)
+        if platform.os == "darwin":  # the install name a host sees (not the scratch path of the build)
+            compiler = list(compiler) + [f"-Wl,-install_name,@rpath/{model_identifier}{platform.extension}"]
         compile_binary(sources_dir, c_files, Path(root) / rel, compiler, () if platform.os == "windows" else ("-lm",))
         return rel
 
