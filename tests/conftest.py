@@ -1,7 +1,12 @@
 import json
+import os
 from pathlib import Path
 
 import pytest
+
+# FMUs built by the tests carry this machine's binary only (five times faster to build); the tests of the
+# platforms ask for all five explicitly (tests/test_plant_fmu/test_platforms.py, tests/test_cosim/test_platforms.py)
+os.environ.setdefault("SWREG_PLATFORMS", "host")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_EXAMPLE = ROOT.parent / "shared" / "reference" / "zpc2013_example.json"
