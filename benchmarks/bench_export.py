@@ -5,7 +5,10 @@ For each FMU of ``swreg reproduce`` (plant, regulator, switching) and for the wh
 
 - ``gcc host``: the host C compiler, this machine's binary only (what swreg does without ziglang);
 - ``zig host``: ``zig cc``, this machine's binary only (``--platforms host``);
-- ``zig all``: ``zig cc``, the five platforms (the default), compiled in parallel processes.
+- ``zig all``: ``zig cc``, the five platforms (the default), compiled in parallel processes, with an
+  empty export cache (a new design);
+- ``zig all cached``: the same FMU again, its binaries found in the export cache (``reproduce`` run again
+  on the same spec).
 
 The ways alternate ``--repeat`` times and the table gives medians and the median of the per-round
 ratios to ``gcc host``. zig's C runtimes must be built once per machine before (the first export
@@ -31,14 +34,15 @@ from plant_fmu.models.switching import build_switching_fmu
 from regulator_fmu import synthesize
 from regulator_fmu.models.regulator import build_regulator_fmu
 
-WAYS = {"gcc host": "host", "zig host": "host", "zig all": "all"}
+WAYS = {"gcc host": "host", "zig host": "host", "zig all": "all", "zig all cached": "all"}
 
 
-def _timed(fn, way, out):
-    """Seconds of ``fn(out, platforms)`` built the way ``way`` says."""
+def _timed(fn, way, out, cache):
+    """Seconds of ``fn(out, platforms)`` built the way ``way`` says (export cache in ``cache``)."""
     saved = native.find_cross_compiler
     if way.startswith("gcc"):
         native.find_cross_compiler = lambda: None
+    os.environ["SWREG_CACHE_DIR"] = str(cache if way == "zig all cached" else out / "empty-cache")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -75,22 +79,26 @@ def main():
                                                                    platforms=p)
     times = {(c, w): [] for c in cases for w in WAYS}
     with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp) / "cache"
+        os.environ["SWREG_CACHE_DIR"] = str(cache)
         export_fmus(design, spec, Path(tmp) / "warm", fmi_version=v, platforms="all")  # zig's C runtimes, once
+        if args.reproduce:
+            reproduce(Path(tmp) / "warm-r", progress=False, fmi_version=v, platforms="all")
         for r in range(args.repeat):
             for case, fn in cases.items():
                 for way in WAYS:
                     out = Path(tmp) / f"{r}-{len(times[case, way])}-{way.replace(' ', '_')}-{abs(hash(case))}"
                     out.mkdir()
-                    times[case, way].append(_timed(fn, way, out))
+                    times[case, way].append(_timed(fn, way, out, cache))
     print(f"FMI {v}.0, {args.repeat} rounds, {os.cpu_count()} cores; seconds (median) and ratio to gcc host")
     print(f"| {'what':34s} | {'gcc host':>9s} | {'zig host':>9s} | {'zig all (5)':>11s} | {'all/gcc':>7s} "
-          f"| {'all - gcc':>9s} |")
-    print(f"|{'-' * 36}|{'-' * 11}|{'-' * 11}|{'-' * 13}|{'-' * 9}|{'-' * 11}|")
+          f"| {'all - gcc':>9s} | {'all cached':>10s} |")
+    print(f"|{'-' * 36}|{'-' * 11}|{'-' * 11}|{'-' * 13}|{'-' * 9}|{'-' * 11}|{'-' * 12}|")
     for case in cases:
         med = {w: statistics.median(times[case, w]) for w in WAYS}
         ratio = statistics.median(a / g for a, g in zip(times[case, "zig all"], times[case, "gcc host"]))
         print(f"| {case:34s} | {med['gcc host']:9.2f} | {med['zig host']:9.2f} | {med['zig all']:11.2f} "
-              f"| {ratio:7.2f} | {med['zig all'] - med['gcc host']:+9.2f} |")
+              f"| {ratio:7.2f} | {med['zig all'] - med['gcc host']:+9.2f} | {med['zig all cached']:10.2f} |")
 
 
 if __name__ == "__main__":

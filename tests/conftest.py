@@ -1,5 +1,7 @@
 import json
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -7,6 +9,12 @@ import pytest
 # FMUs built by the tests carry this machine's binary only (five times faster to build); the tests of the
 # platforms ask for all five explicitly (tests/test_plant_fmu/test_platforms.py, tests/test_cosim/test_platforms.py)
 os.environ.setdefault("SWREG_PLATFORMS", "host")
+_CACHE = tempfile.mkdtemp(prefix="swreg_test_cache_")  # the export cache of cross-compiled binaries, not ~/.cache
+os.environ.setdefault("SWREG_CACHE_DIR", _CACHE)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_EXAMPLE = ROOT.parent / "shared" / "reference" / "zpc2013_example.json"

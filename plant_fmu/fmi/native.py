@@ -26,8 +26,9 @@ compiler (:func:`find_compiler`: ``$CC``, else ``cc`` or ``gcc``) builds this
 machine's platform only, with a :class:`~plant_fmu.fmi.platforms.PlatformWarning`
 saying so. Every binary exports only the FMI functions and needs nothing beyond
 the C runtime (glibc's libc and libm; KERNEL32 and the UCRT DLLs; libSystem).
-The platforms are compiled in parallel processes; zig caches its results by
-content hash, so an unchanged FMU is rebuilt in a fraction of a second.
+The platforms are compiled in parallel processes, and the cross-compiled
+binaries are kept in a cache by content hash (:func:`cache_dir`), so an
+unchanged FMU is not compiled again.
 """
 
 import hashlib
@@ -285,16 +286,75 @@ def compile_binary(sources_dir, c_files, target, compiler=None, libs=("-lm",)):
     return r.stderr
 
 
+#: most binaries kept in the export cache (the oldest are removed beyond it)
+CACHE_ENTRIES = 400
+
+
+def cache_dir():
+    """The export cache of cross-compiled binaries: ``$SWREG_CACHE_DIR``, else ``$XDG_CACHE_HOME/swreg/binaries``
+    (``~/.cache/swreg/binaries``)."""
+    explicit = os.environ.get("SWREG_CACHE_DIR", "").strip()
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or Path.home() / ".cache"
+    return Path(base) / "swreg" / "binaries"
+
+
+def _cache_key(sources_dir, c_files, compiler, libs):
+    """The content hash of one cross build: toolchain version, command, and every file of ``sources/``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        zig = version("ziglang")
+    except PackageNotFoundError:
+        zig = "?"
+    h = hashlib.sha256(json.dumps({"zig": zig, "cmd": compiler[1:], "libs": list(libs), "files": list(c_files)},
+                                  sort_keys=True).encode())
+    for path in sorted(Path(sources_dir).iterdir()):
+        if path.is_file():
+            h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _cached_compile(sources_dir, c_files, target, compiler, libs):
+    """:func:`compile_binary` through the export cache (a hermetic toolchain gives the same bytes for the
+    same inputs); a cache that cannot be read or written is only skipped."""
+    entry = cache_dir() / _cache_key(sources_dir, c_files, compiler, libs) / Path(target).name
+    if entry.is_file():
+        Path(target).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(entry, target)
+        return
+    compile_binary(sources_dir, c_files, target, compiler, libs)
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        part = entry.with_name(entry.name + f".{os.getpid()}.part")
+        shutil.copyfile(target, part)
+        os.replace(part, entry)
+        entries = sorted(cache_dir().iterdir(), key=lambda p: p.stat().st_mtime)
+        for old in entries[:max(0, len(entries) - CACHE_ENTRIES)]:
+            shutil.rmtree(old, ignore_errors=True)
+    except OSError:
+        pass
+
+
 def compile_binaries(sources_dir, c_files, root, model_identifier, fmi_version, toolchain):
     """Compile one binary per entry of ``toolchain`` into ``root/binaries/``, in parallel processes.
 
-    Returns the binaries' paths relative to ``root``, in the order of ``toolchain``."""
+    Binaries of the cross toolchain go through the export cache (:func:`cache_dir`): an unchanged
+    FMU is not compiled again. Returns the binaries' paths relative to ``root``, in the order of
+    ``toolchain``."""
+    cross = find_cross_compiler()
+
     def build(entry):
         platform, compiler = entry
         rel = platform.binary_path(fmi_version, model_identifier)
         if platform.os == "darwin":  # the install name a host sees (not the scratch path of the build)
             compiler = list(compiler) + [f"-Wl,-install_name,@rpath/{model_identifier}{platform.extension}"]
-        compile_binary(sources_dir, c_files, Path(root) / rel, compiler, () if platform.os == "windows" else ("-lm",))
+        libs = () if platform.os == "windows" else ("-lm",)
+        if cross is not None and list(compiler[:len(cross)]) == cross:
+            _cached_compile(sources_dir, c_files, Path(root) / rel, compiler, libs)
+        else:
+            compile_binary(sources_dir, c_files, Path(root) / rel, compiler, libs)
         return rel
 
     workers = max(1, min(len(toolchain), os.cpu_count() or 1))
