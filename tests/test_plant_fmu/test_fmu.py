@@ -574,6 +574,7 @@ def test_no_compiler_is_a_one_line_error(tmp_path, example_spec, monkeypatch):
         find_compiler()
     monkeypatch.delenv("CC")
     monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setattr("plant_fmu.fmi.native.find_cross_compiler", lambda: None)  # nor the cross toolchain
     with pytest.raises(FMUError, match="no C compiler found.*'--backend pythonfmu' needs none"):
         build_plant_fmu(example_spec, tmp_path / "p.fmu")
     assert not (tmp_path / "p.fmu").exists()
