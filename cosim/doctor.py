@@ -58,13 +58,20 @@ def host_environment():
 
 
 def _compiler_line():
+    import warnings
+
     from plant_fmu.errors import FMUError
-    from plant_fmu.fmi.native import find_compiler
+    from plant_fmu.fmi.native import find_cross_compiler, find_toolchain
 
     try:
-        return f"# native backend (default): C compiler {' '.join(find_compiler())}"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            toolchain = find_toolchain("all")
     except FMUError as exc:
         return f"# native backend (default): {exc}"
+    compiler = "zig cc (ziglang)" if find_cross_compiler() is not None else f"the C compiler {toolchain[0][1][0]}"
+    line = f"# native backend (default): binaries for {', '.join(p.tuple for p, _ in toolchain)} with {compiler}"
+    return line + "".join(f"\n# {w.message}" for w in caught)
 
 
 def doctor_report():
