@@ -50,6 +50,12 @@ def cross_fmus(request, tmp_path_factory, example_spec, example_design):
     return request.param, plant, reg
 
 
+@pytest.fixture(scope="session")
+def wine_prefix(tmp_path_factory):
+    """One wine prefix for the session (creating one takes most of a wine run's time)."""
+    return tmp_path_factory.mktemp("wineprefix")
+
+
 def _sigma():
     return np.random.default_rng(14).integers(1, 3, size=60)
 
@@ -76,7 +82,7 @@ def _host(version, tmp_path, platform):
 
 @needs_zig
 @needs_wine
-def test_windows_dlls_under_wine_equal_numpy(cross_fmus, tmp_path, example_spec, example_design):
+def test_windows_dlls_under_wine_equal_numpy(cross_fmus, tmp_path, wine_prefix, example_spec, example_design):
     """binaries/win64 (FMI 3: x86_64-windows) loaded by a Windows C host (LoadLibrary), run by wine."""
     from cosim.interop.c_host import write_host_config
 
@@ -85,7 +91,7 @@ def test_windows_dlls_under_wine_equal_numpy(cross_fmus, tmp_path, example_spec,
     sigma = _sigma()
     cfg = write_host_config(plant, reg, sigma, tmp_path)
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": os.environ.get("HOME", "/root"),
-           "WINEPREFIX": str(tmp_path / "wineprefix"), "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
+           "WINEPREFIX": str(wine_prefix), "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}
     _check(_run([WINE, str(exe), str(cfg)], env=env), example_spec, example_design, sigma)
 
 
