@@ -5,7 +5,7 @@
 - PE (x86-64 Windows): AMD64, imports only KERNEL32 and the C runtime DLLs, exports only FMI functions;
 - Mach-O (x86-64 and arm64 macOS): the right CPU, links only libSystem, exports only FMI functions.
 
-Running them is tested in tests/test_cosim/test_platforms.py (wine, qemu-user).
+Running them is tested in tests/test_cosim/test_platform_runs.py (wine, qemu-user).
 """
 
 import re
