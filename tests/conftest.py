@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-# FMUs built by the tests carry this machine's binary only (five times faster to build); the tests of the
-# platforms ask for all five explicitly (tests/test_plant_fmu/test_platform_binaries.py, tests/test_cosim/test_platform_runs.py)
+# FMUs built by the tests carry this machine's binary only (five times faster to build); the tests of the platforms
+# ask for all five explicitly (tests/test_plant_fmu/test_platform_binaries.py, tests/test_cosim/test_platform_runs.py)
 os.environ.setdefault("SWREG_PLATFORMS", "host")
 _CACHE = tempfile.mkdtemp(prefix="swreg_test_cache_")  # the export cache of cross-compiled binaries, not ~/.cache
 os.environ.setdefault("SWREG_CACHE_DIR", _CACHE)
