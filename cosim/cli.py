@@ -127,7 +127,11 @@ _FMUS = (
               "provide Python and numpy)"),
     _arg("--fmi-version", type=int, choices=[2, 3], default=2,
          help="FMI 2.0 Co-Simulation (default) or FMI 3.0 Co-Simulation with Event Mode (native backend only); the "
-              "master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows"))
+              "master runs FMI 3.0 FMUs in Event Mode, the paper's loop as the standard allows"),
+    _arg("--platforms", default=None, metavar="LIST",
+         help="the native FMUs' binary platforms: 'all' (default, or $SWREG_PLATFORMS: x86_64-linux, x86_64-windows, "
+              "x86_64-darwin, aarch64-darwin, aarch64-linux), 'host', or a comma list of those FMI 3.0 platform "
+              "tuples; all but the host's need the cross C toolchain (pip install ziglang)"))
 
 
 def _vector(text):
@@ -227,7 +231,7 @@ def cmd_reproduce(args, out):
     with TerminalProgress() as progress:
         result = reproduce(args.out, spec=spec, options=_synthesis_options(args), x0=args.x0, xg0=args.xg0,
                            xr0=args.xr0, sigma=sigma, overwrite=args.force, progress=progress,
-                           fmu=FMUOptions(backend=args.backend, fmi_version=args.fmi_version))
+                           fmu=FMUOptions(args.backend, args.fmi_version, args.platforms))
     print(result.summary(), file=out)
     return EXIT_OK if result.verification.certified else EXIT_FAIL
 
@@ -245,7 +249,8 @@ def cmd_export(args, out):
 
         check_destination(args.cross_check, spec, (args.fmi_version,), args.force)  # before the export writes
     built = export_fmus(design, spec, args.out, args.x0, args.xg0, args.xr0, sigma=sigma,
-                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version)
+                        overwrite=args.force, backend=args.backend, fmi_version=args.fmi_version,
+                        platforms=args.platforms)
     print("wrote " + ", ".join(str(p) for p in built.values()), file=out)
     if args.cross_check is not None:
         from cosim.interop.cross_check import write_cross_check

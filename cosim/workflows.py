@@ -1,17 +1,19 @@
 """The paper's experiment end to end: synthesize, export, co-simulate, compare, plot."""
 
 import json
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from plant_fmu import __version__
-from plant_fmu.errors import SwregError
+from plant_fmu.errors import ParameterTypeError, SwregError
 from plant_fmu.fmi import DEFAULT_BACKEND, DEFAULT_FMI_VERSION, check_backend, check_fmi_version
 from plant_fmu.files import OutputFolder, atomic_write, check_out_dir
 from plant_fmu.signals import as_sigma, check_samples, result_bytes
 from plant_fmu.spec import default_spec
+from plant_fmu.validate import expect_type
 
 from cosim.progress import phase_reporter
 
@@ -28,11 +30,27 @@ PHASES = ("checking solvability", "synthesizing", "verifying", "simulating in nu
 
 @dataclass(frozen=True)
 class FMUOptions:
-    """How :func:`reproduce` builds its FMUs: ``backend`` (``"native"`` or ``"pythonfmu"``) and ``fmi_version``
-    (2 or 3); see :func:`export_fmus`."""
+    """How :func:`reproduce` and :func:`export_fmus` build FMUs: ``backend`` (``"native"`` or ``"pythonfmu"``),
+    ``fmi_version`` (2 or 3) and ``platforms`` of the native binaries (``None`` or ``"all"``: every platform,
+    ``"host"``, or FMI 3.0 platform tuples; see :func:`plant_fmu.fmi.export_fmu`)."""
 
     backend: str = DEFAULT_BACKEND
     fmi_version: int = DEFAULT_FMI_VERSION
+    platforms: object = None
+
+
+def _fmu_options(fmu, overrides):
+    """``fmu`` (an :class:`FMUOptions`, or None for the defaults) with ``overrides`` applied, every field checked
+    and the platforms resolved against the toolchains found."""
+    if fmu is None:
+        fmu = FMUOptions()
+    expect_type(fmu, FMUOptions, "fmu", "an FMUOptions (backend, fmi_version, platforms)")
+    unknown = sorted(set(overrides) - {"backend", "fmi_version", "platforms"})
+    if unknown:
+        raise ParameterTypeError(f"unknown FMU option {unknown[0]!r}; expected backend, fmi_version or platforms")
+    fmu = dataclasses.replace(fmu, **overrides)
+    fmi_version, platforms = _check_backend_tools(fmu.backend, fmu.fmi_version, fmu.platforms)
+    return FMUOptions(fmu.backend, fmi_version, platforms)
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,28 +117,35 @@ def _experiment_sigma(spec, sigma, fallback_to_example):
     raise SwregError("the spec has no experiment switching signal; give one (--sigma)")
 
 
-def _check_backend_tools(backend, fmi_version):
-    """The backend and FMI version checked, and for the native backend a C compiler found, before any work.
+def _check_backend_tools(backend, fmi_version, platforms=None):
+    """The backend, FMI version and platforms checked, and for the native backend the compilers found, before
+    any work (without the cross toolchain: one warning that only the host platform is built).
 
-    Returns the FMI version as an int."""
+    Returns the FMI version as an int and the platforms as a tuple of FMI 3.0 platform tuples."""
+    from plant_fmu.fmi.platforms import parse_platforms
+
     check_backend(backend)
     fmi_version = check_fmi_version(fmi_version, backend)
+    chosen = tuple(p.tuple for p in parse_platforms(platforms))
     if backend == "native":
-        from plant_fmu.fmi.native import find_compiler
+        from plant_fmu.fmi.native import find_toolchain
 
-        find_compiler()
-    return fmi_version
+        chosen = tuple(p.tuple for p, _ in find_toolchain(chosen))
+    return fmi_version, chosen
 
 
-def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False,
-                backend=DEFAULT_BACKEND, fmi_version=DEFAULT_FMI_VERSION):
+def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, overwrite=False, fmu=None,
+                **fmu_options):
     """Build ``plant.fmu``, ``regulator.fmu``, ``switching.fmu`` and ``system.ssp`` into ``out_dir``.
 
     ``sigma`` (any form :func:`plant_fmu.signals.as_sigma` accepts) defaults
-    to the spec's experiment signal, else the built-in example's.  ``backend``
-    is ``"native"`` (generated C, the default: needs a C compiler now, nothing
-    at run time) or ``"pythonfmu"``; ``fmi_version`` is 2 (default) or 3 (FMI
-    3.0 Co-Simulation with Event Mode, native backend only).  Everything
+    to the spec's experiment signal, else the built-in example's.  ``fmu``
+    (an :class:`FMUOptions`) or the keywords ``backend`` (``"native"``, the
+    default: generated C, needs a C compiler now and nothing at run time, or
+    ``"pythonfmu"``), ``fmi_version`` (2, the default, or 3: FMI 3.0
+    Co-Simulation with Event Mode, native backend only) and ``platforms``
+    (the native binaries' platforms: ``"all"``, the default, ``"host"`` or FMI
+    3.0 platform tuples; see :func:`plant_fmu.fmi.export_fmu`) say how.  Everything
     is checked first (design against spec, σ against the modes, initial
     states, the output folder: a non-empty one is refused unless
     ``overwrite``, and then only the four files are replaced).  The folder is
@@ -129,13 +154,13 @@ def export_fmus(design, spec, out_dir, x0=None, xg0=None, xr0=None, sigma=None, 
     (:class:`plant_fmu.files.OutputFolder`), so a failure leaves nothing
     behind.  Returns a dict name -> path.
     """
-    fmi_version = _check_backend_tools(backend, fmi_version)
+    fmu = _fmu_options(fmu, fmu_options)
     check_out_dir(out_dir, overwrite, EXPORT_FILES, empty=False)
     design.check_against(spec)
     sigma = _experiment_sigma(spec, sigma, fallback_to_example=True)
     x0, xg0, xr0 = spec.initial_state(x0, xg0, xr0, nr=design.nr)
     with OutputFolder(out_dir, EXPORT_FILES, overwrite, empty=False) as folder:
-        _build_fmus(design, spec, folder, (x0, xg0, xr0), sigma, FMUOptions(backend, fmi_version))
+        _build_fmus(design, spec, folder, (x0, xg0, xr0), sigma, fmu)
     return {name: folder.path / name for name in EXPORT_FILES}
 
 
@@ -149,7 +174,7 @@ def _build_fmus(design, spec, folder, state, sigma, fmu):
 
     x0, xg0, xr0 = state
     stop = spec.stop_time(len(sigma))
-    versions = {"backend": fmu.backend, "fmi_version": fmu.fmi_version}
+    versions = {"backend": fmu.backend, "fmi_version": fmu.fmi_version, "platforms": fmu.platforms}
     build_plant_fmu(spec, folder["plant.fmu"], x0=x0, xg0=xg0, stop_time=stop, **versions)
     build_regulator_fmu(design, folder["regulator.fmu"], xr0=xr0, stop_time=stop, **versions)
     build_switching_fmu(sigma.tolist(), spec.sampling_time, folder["switching.fmu"], spec.n_modes, **versions)
@@ -190,6 +215,9 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
         ``"pythonfmu"`` (see :func:`plant_fmu.fmi.export_fmu`), and
         ``fmi_version`` 2 (default) or 3; FMI 3.0 FMUs are co-simulated in
         Event Mode, a calling sequence the standard allows.
+    platforms : None, str or sequence of str
+        The native FMUs' binary platforms: ``"all"`` (default, or ``$SWREG_PLATFORMS``),
+        ``"host"`` or FMI 3.0 platform tuples (see :func:`plant_fmu.fmi.export_fmu`).
 
     Returns
     -------
@@ -212,9 +240,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
     from cosim.plots import plot_error
 
     report_phase = phase_reporter(progress)
-    fmu = FMUOptions() if fmu is None else fmu
-    fmi_version = _check_backend_tools(fmu.backend, fmu.fmi_version)  # before any synthesis: the export would fail
-    fmu = FMUOptions(fmu.backend, fmi_version)
+    fmu = _fmu_options(fmu, {})  # checked before any synthesis: the export would fail after it
     spec = default_spec() if spec is None else spec
     options = SynthesisOptions() if options is None else options
     out_dir = check_out_dir(out_dir, overwrite, OUTPUT_FILES)
@@ -249,6 +275,7 @@ def reproduce(out_dir="swreg-out", spec=None, options=None, x0=None, xg0=None, x
             "spec": spec.name,
             "fmu_backend": fmu.backend,
             "fmi_version": f"{fmu.fmi_version}.0",
+            "fmu_platforms": list(fmu.platforms) if fmu.backend == "native" else None,
             "sampling_time_s": spec.sampling_time,
             "samples": len(results),
             "sigma": {"per_sample": [int(s) for s in sigma]},
