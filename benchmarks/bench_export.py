@@ -26,7 +26,7 @@ import time
 import warnings
 from pathlib import Path
 
-from cosim.workflows import export_fmus, reproduce
+from cosim.workflows import FMUOptions, export_fmus, reproduce
 from plant_fmu import default_spec
 from plant_fmu.fmi import native
 from plant_fmu.models.plant import build_plant_fmu
@@ -75,15 +75,15 @@ def main():
                                                                        platforms=p),
     }
     if args.reproduce:
-        cases["reproduce (end to end)"] = lambda out, p: reproduce(out / "r", progress=False, fmi_version=v,
-                                                                   platforms=p)
+        cases["reproduce (end to end)"] = lambda out, p: reproduce(out / "r", progress=False,
+                                                                   fmu=FMUOptions(fmi_version=v, platforms=p))
     times = {(c, w): [] for c in cases for w in WAYS}
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp) / "cache"
         os.environ["SWREG_CACHE_DIR"] = str(cache)
         export_fmus(design, spec, Path(tmp) / "warm", fmi_version=v, platforms="all")  # zig's C runtimes, once
         if args.reproduce:
-            reproduce(Path(tmp) / "warm-r", progress=False, fmi_version=v, platforms="all")
+            reproduce(Path(tmp) / "warm-r", progress=False, fmu=FMUOptions(fmi_version=v, platforms="all"))
         for r in range(args.repeat):
             for case, fn in cases.items():
                 for way in WAYS:

@@ -42,7 +42,7 @@ def test_fmpy_validator_reports_no_problem(layout):
     # validate_repo checks only FMI 1.0/2.0 and its six platform names: apply its per-FMU check to every folder
     assert {str(f): validate_test_fmu(str(f)) for f in folders} == {str(f): [] for f in folders}
     for folder in folders:
-        version, platform = folder.parts[-6], folder.parts[-4]
+        platform = folder.parts[-4]
         files = _files(folder)
         assert all(p.is_file() for p in files.values()) and (folder / "ReadMe.md").is_file()
         assert platform in fmu_platforms(files[".fmu"])
