@@ -255,7 +255,7 @@ def cmd_export(args, out):
     if args.cross_check is not None:
         from cosim.interop.cross_check import write_cross_check
 
-        folders = write_cross_check(design, spec, Path(args.cross_check), args.x0, args.xg0, args.xr0, sigma=sigma,
+        folders = write_cross_check(design, spec, Path(args.cross_check), (args.x0, args.xg0, args.xr0), sigma=sigma,
                                     fmi_versions=(args.fmi_version,), backend=args.backend, overwrite=args.force,
                                     exported={args.fmi_version: built})
         print("wrote the FMI Cross-Check layout: " + ", ".join(str(f) for f in folders), file=out)

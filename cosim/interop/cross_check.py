@@ -219,7 +219,7 @@ def check_destination(dest, spec, fmi_versions=(2, 3), overwrite=False):
     return dest
 
 
-def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=None, fmi_versions=(2, 3),
+def write_cross_check(design, spec, dest, initial=(None, None, None), sigma=None, fmi_versions=(2, 3),
                       backend=DEFAULT_BACKEND, overwrite=False, exported=None):
     """Write the FMI Cross-Check layout of the plant and the regulator into ``dest``.
 
@@ -229,8 +229,10 @@ def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=Non
         The regulator design and its switching system.
     dest : path
         The vendor folder (``fmus/...`` is created in it; other files in it are kept).
-    x0, xg0, xr0, sigma
-        Initial states and switching signal, as for :func:`cosim.workflows.export_fmus`.
+    initial : (x0, xg0, xr0)
+        Initial states (``None``: the spec's), as for :func:`cosim.workflows.export_fmus`.
+    sigma
+        Switching signal, as for :func:`cosim.workflows.export_fmus`.
     fmi_versions : sequence of {2, 3}
     backend : {"native", "pythonfmu"}
     overwrite : bool
@@ -246,6 +248,7 @@ def write_cross_check(design, spec, dest, x0=None, xg0=None, xr0=None, sigma=Non
     """
     from cosim.workflows import _experiment_sigma, export_fmus
 
+    x0, xg0, xr0 = initial
     check_backend(backend)
     fmi_versions = [check_fmi_version(v, backend) for v in fmi_versions]
     dest = check_destination(dest, spec, fmi_versions, overwrite)

@@ -151,12 +151,14 @@ class InterfaceBuilder:
         self.initial_unknowns = {}
 
     def add(self, group, count=None, *, type="Real", causality, variability, initial=None, start=None,
-            description="", min=None, max=None):
+            description="", limits=(None, None)):
         """Add a scalar (``count=None``) or an indexed group ``group[1..count]``.
 
         ``description`` may contain ``{j}`` (the 1-based index); ``start`` may be a
-        sequence (one value per element) or one value for all.
+        sequence (one value per element) or one value for all; ``limits`` is the
+        ``(min, max)`` of every element (``None``: no bound).
         """
+        min, max = limits
         names = [group] if count is None else indexed(group, count)
         for j, name in enumerate(names):
             s = start[j] if isinstance(start, (list, tuple)) else start
@@ -170,7 +172,7 @@ class InterfaceBuilder:
 
     def add_mode_input(self, n_modes):
         """The switching signal's input ``sigma`` and the parameter ``sigma_when_unset`` of a switched model."""
-        self.add("sigma", type="Integer", causality="input", variability="discrete", start=1, min=0, max=n_modes,
+        self.add("sigma", type="Integer", causality="input", variability="discrete", start=1, limits=(0, n_modes),
                  description=f"active mode 1..{n_modes} (switching signal; 0: unset, see sigma_when_unset)")
         self.add("sigma_when_unset", type="Integer", causality="parameter", variability="fixed", initial="exact",
                  start=0, description="mode to use while sigma is 0, for engines that start their connections at "

@@ -372,15 +372,14 @@ def test_a_second_export_into_a_folder_in_use_fails_at_once(tmp_path, design_fil
     assert holder.returncode == 0 and sorted(p.name for p in out.iterdir()) == ["x"]
 
 
-def test_doctor_fails_when_the_default_backend_cannot_build():
-    import os
-
-    env = dict(os.environ, CC="/nonexistent/cc")
-    r = subprocess.run([sys.executable, "-m", "cosim", "doctor"], capture_output=True, text=True, env=env,
-                       timeout=120)
-    assert r.returncode == 1
+def test_doctor_fails_when_the_default_backend_cannot_build(monkeypatch, capsys):
+    # no cross toolchain (zig would build every platform, the host's too) and a C compiler that is not there
+    monkeypatch.setattr("plant_fmu.fmi.native.find_cross_compiler", lambda: None)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    code, out, _ = run_cli("doctor", capsys=capsys)
+    assert code == 1
     assert "# problem: the default backend cannot build FMUs: the C compiler CC='/nonexistent/cc' was not found" \
-        in r.stdout
+        in out
 
 
 def test_the_parser_is_built_from_one_table_of_commands(capsys):

@@ -241,7 +241,6 @@ def test_fault_bad_parameters_and_step_past_stop_time(fmus3):
     try:
         f = inst.fmu
         f.enterInitializationMode(startTime=0.0, stopTime=0.25)
-        inst._initialized = True
         assert _status(f.setFloat64, inst.refs(["xr0[3]"]), [float("inf")]) == 3
         assert _logged(inst, "ERROR", "initial states must be finite")
         assert _status(f.setInt32, inst.refs(["sigma_when_unset"]), [5]) == 3
@@ -499,6 +498,7 @@ def test_fmutool_reports_fmi3_compliance(fmus3):
         assert "seems to be compliant with FMI-3.0" in out and "No semantic error" in out, out
 
 
+@pytest.mark.libcosim
 def test_libcosim_refuses_fmi3_fmus_instead_of_crashing(fmus3):
     """libcosimpy 0.0.6 cannot load FMI 3.0 FMUs ("Unsupported FMI version") and then dereferences the
     missing slave; swreg's engine refuses them with a one-line error first."""

@@ -16,7 +16,7 @@ import pytest
 
 from cosim import simulate_closed_loop
 from cosim.master import FMUInstance, cosimulate
-from cosim.master.fmi3 import FMU3Instance
+from cosim.master import FMI3Instance as FMU3Instance
 from plant_fmu import FMUError, SimulationError
 from plant_fmu.models.plant import build_plant_fmu
 from plant_fmu.models.switching import build_switching_fmu
@@ -430,8 +430,11 @@ def test_corrupt_serialized_states_are_refused(kind, drive, which):
     if kind.backend != "native":
         pytest.skip("pythonfmu serializes its own Python state (pickle); its checks are not swreg's")
     d = drive(which)
-    n_vars = len(d.inst.md.modelVariables) - (1 if d.v3 else 0)
-    index = {v.name: v.valueReference - (2 if d.v3 else 0) for v in d.inst.md.modelVariables if v.name != "time"}
+    from fmpy import read_model_description
+
+    md = read_model_description(str(d.inst.path))
+    n_vars = len(md.modelVariables) - (1 if d.v3 else 0)
+    index = {v.name: v.valueReference - (2 if d.v3 else 0) for v in md.modelVariables if v.name != "time"}
     for k in range(3):
         d.step(0.1 * k, 0.1)
     out = "sigma" if which == 2 else ("e[1]" if which == 0 else "u[1]")
@@ -629,10 +632,8 @@ def test_fault_step_before_initialization_and_after_terminate(fmus, which, backe
         assert any(s in ("ERROR", "DISCARD") and "fmi2ExitInitializationMode" in m for s, m in inst.log)
         inst.fmu.enterInitializationMode()
         inst.fmu.exitInitializationMode()
-        inst._initialized = True
         inst.fmu.doStep(0.0, 0.1)
         inst.fmu.terminate()
-        inst._initialized = False
         inst.log.clear()
         assert _status(inst.fmu.doStep, 0.1, 0.1) in ((3,) if backend == "native" else (2, 3))
         assert any(s in ("ERROR", "DISCARD") and "fmi2Terminate" in m for s, m in inst.log)
@@ -660,7 +661,6 @@ def test_fault_non_finite_initial_state(fmus, which, var, bad, backend):
     try:
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
-        inst._initialized = True
         assert _status(inst.fmu.setReal, inst.refs([var]), [bad]) == REFUSED_SET[backend]
         assert _logged(inst, "ERROR", "initial states must be finite")
         inst.fmu.exitInitializationMode()
@@ -676,7 +676,6 @@ def test_fault_sigma_when_unset_out_of_range(fmus, which, backend):
     try:
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
-        inst._initialized = True
         ref = inst.refs(["sigma_when_unset"])
         assert _status(inst.fmu.setInteger, ref, [5]) == REFUSED_SET[backend]
         assert _logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
@@ -877,15 +876,19 @@ def test_native_faults_from_a_c_host(fmus, which, backend, tmp_path):
     assert r.stdout.count("\nok ") >= 45 and "FAIL" not in r.stdout and r.stdout.strip().endswith("0 failed")
 
 
-def test_cli_backend_choices_are_the_backends():
+def test_cli_backend_choices_are_the_backends(capsys):
     """The CLI spells the backends out (its start-up imports nothing of swreg); they must be the real ones."""
     from cosim.cli import build_parser
     from plant_fmu.fmi import BACKENDS, DEFAULT_BACKEND
 
-    sub = next(a for a in build_parser()._actions if a.dest == "command")
-    for cmd in ("export", "reproduce"):
-        opt = next(a for a in sub.choices[cmd]._actions if a.dest == "backend")
-        assert tuple(opt.choices) == BACKENDS and opt.default == DEFAULT_BACKEND
+    parser = build_parser()
+    for cmd, positional in (("export", ["d.json", "-o", "x"]), ("reproduce", [])):
+        assert parser.parse_args([cmd, *positional]).backend == DEFAULT_BACKEND
+        for backend in BACKENDS:
+            assert parser.parse_args([cmd, *positional, "--backend", backend]).backend == backend
+        with pytest.raises(SystemExit):
+            parser.parse_args([cmd, *positional, "--backend", "not-a-backend"])
+        assert "invalid choice" in capsys.readouterr().err
 
 
 def test_exact_coupling_does_not_warn_for_swreg_fmus(fmus):
