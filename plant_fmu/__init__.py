@@ -17,7 +17,7 @@ import importlib
 
 #: swreg's version: the one place it is written (pyproject.toml, ``swreg --version``, campaign files and
 #: every FMU's generationTool read it from here)
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 _ERRORS = ("SwregError", "SpecError", "SpecTypeError", "DesignError", "NotSolvableError", "SolverError",
            "LMISizeError", "FMUError", "SimulationError", "OutputError", "ConfigError",
