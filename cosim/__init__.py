@@ -14,7 +14,7 @@ The public API is re-exported here by name, loaded on first use (so that
 ``swreg --help`` starts without numpy, fmpy or cvxpy).
 """
 
-import importlib
+from plant_fmu.lazy import lazy_exports
 
 _EXPORTS = {"simulate_closed_loop": "reference.loop", "Results": "results", "read_csv": "results",
             # the errors the run layer raises, from the one error tree in the base layer
@@ -23,16 +23,4 @@ _EXPORTS = {"simulate_closed_loop": "reference.loop", "Results": "results", "rea
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = _EXPORTS[name]
-    value = getattr(importlib.import_module(module if module.startswith("plant_fmu.") else f"{__name__}.{module}"),
-                    name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

@@ -13,7 +13,7 @@ The public API is re-exported here by name and loaded on first use, so that ``im
 ``plant_fmu.__version__``) costs no numpy.
 """
 
-import importlib
+from .lazy import lazy_exports
 
 #: swreg's version: the one place it is written (pyproject.toml, ``swreg --version``, campaign files and
 #: every FMU's generationTool read it from here)
@@ -33,14 +33,4 @@ _EXPORTS = {
 
 __all__ = ["__version__", *_EXPORTS]
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

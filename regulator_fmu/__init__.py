@@ -7,7 +7,7 @@ the package (or :mod:`regulator_fmu.design`) does not import cvxpy: only the
 commands that solve an LMI pay for it.
 """
 
-import importlib
+from plant_fmu.lazy import lazy_exports
 
 _EXPORTS = {
     "subspaces": None,
@@ -59,19 +59,4 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = _EXPORTS[name]
-    if module is None:
-        value = importlib.import_module(f"{__name__}.{name}")
-    else:
-        path = module if module.startswith("plant_fmu.") else f"{__name__}.{module}"
-        value = getattr(importlib.import_module(path), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

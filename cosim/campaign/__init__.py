@@ -39,7 +39,7 @@ campaign with ``workers`` under ``if __name__ == "__main__":``.
 The names below are loaded on first use, so that the command line starts without numpy.
 """
 
-import importlib
+from plant_fmu.lazy import lazy_exports
 
 _EXPORTS = {"run_campaign": "run", "CampaignConfig": "config", "CampaignResult": "summary",
             "write_campaign": "output", "metric_columns": "summary", "DEFAULT_BLOCK_RUNS": "config",
@@ -47,14 +47,4 @@ _EXPORTS = {"run_campaign": "run", "CampaignConfig": "config", "CampaignResult":
 
 __all__ = list(_EXPORTS)
 
-
-def __getattr__(name):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)
