@@ -25,11 +25,12 @@ glue (``c/fmi3_glue.c``).  Differences from FMI 2.0 that show here:
 
 from xml.etree import ElementTree as ET
 
+from .xml_writer import LOG_CATEGORIES, model_description, num, variable_attributes
+
 __all__ = ["model_description_xml", "model_structure", "LOG_CATEGORIES", "BINARY_DIR", "HEADERS", "GLUE",
            "FMI_VERSION", "TYPE_NAMES", "time_value_reference", "value_reference", "variability"]
 
 FMI_VERSION = "3.0"
-LOG_CATEGORIES = ("logStatusWarning", "logStatusDiscard", "logStatusError")
 BINARY_DIR = "x86_64-linux"
 HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 GLUE = "fmi3_glue.c"
@@ -46,10 +47,6 @@ CAPABILITIES = {
     "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "true",
     "providesEvaluateDiscreteStates": "false",
 }
-
-
-def _num(value):
-    return repr(float(value)) if isinstance(value, float) else str(value)
 
 
 #: the value reference of ``time`` and the offset of the interface's value references (positions, 1-based)
@@ -101,31 +98,18 @@ def model_description_xml(interface, guid, model_identifier, source_files, gener
     generation_tool : str
     """
     del source_files
-    root = ET.Element("fmiModelDescription", {
-        "fmiVersion": FMI_VERSION, "modelName": interface.model_name, "instantiationToken": guid,
-        "description": interface.description, "generationTool": generation_tool,
-        "variableNamingConvention": "structured"})
-    ET.SubElement(root, "CoSimulation", {"modelIdentifier": model_identifier, **CAPABILITIES,
-                                         "fixedInternalStepSize": _num(float(interface.default_experiment[2]))})
-    cats = ET.SubElement(root, "LogCategories")
-    for name in LOG_CATEGORIES:
-        ET.SubElement(cats, "Category", {"name": name})
-    start, stop, step = interface.default_experiment
-    ET.SubElement(root, "DefaultExperiment", {"startTime": _num(start), "stopTime": _num(stop),
-                                              "stepSize": _num(step)})
-    mv = ET.SubElement(root, "ModelVariables")
-    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(time_value_reference(interface)),
-                                  "causality": "independent", "variability": "continuous",
-                                  "description": "simulation time"})
-    for v in interface.variables:
-        attrib = {"name": v.name, "valueReference": str(value_reference(v)), "description": v.description,
-                  "causality": v.causality, "variability": variability(v)}
-        if v.initial is not None:
-            attrib["initial"] = v.initial
-        if v.start is not None and v.initial != "calculated" and v.causality not in ("output", "calculatedParameter"):
-            attrib["start"] = _num(v.start)
-        attrib.update({k: _num(getattr(v, k)) for k in ("min", "max") if getattr(v, k) is not None})
-        ET.SubElement(mv, TYPE_NAMES[v.type], attrib)
-    model_structure(interface, root)
-    ET.indent(root)
-    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    root = {"fmiVersion": FMI_VERSION, "modelName": interface.model_name, "instantiationToken": guid,
+            "description": interface.description, "generationTool": generation_tool,
+            "variableNamingConvention": "structured"}
+    co_simulation = {"modelIdentifier": model_identifier, **CAPABILITIES,
+                     "fixedInternalStepSize": num(float(interface.default_experiment[2]))}
+    time = {"name": "time", "valueReference": str(time_value_reference(interface)), "causality": "independent",
+            "variability": "continuous", "description": "simulation time"}
+    return model_description(interface, root, co_simulation, None, _variable, model_structure,
+                             leading=[("Float64", time)])
+
+
+def _variable(mv, v):
+    """A ``<Float64>`` or ``<Int32>`` element with every attribute on it."""
+    attrib, typed = variable_attributes(v, value_reference(v), variability(v))
+    ET.SubElement(mv, TYPE_NAMES[v.type], {**attrib, **typed})
