@@ -238,24 +238,23 @@ class _Loop3(_Loop):
         if P.set(P.c, addressof(self.p_u), m, u, m) > 1:
             _fail("plant fmi3SetFloat64(u)")
 
-    def _buffers(self, out, u_out):
-        """Addresses of sigma, the value references and the result rows, for the loops' local names."""
-        return (addressof(self.sigma), self.sigma, addressof(self.p_sigma), addressof(self.r_sigma),
-                *(addressof(a) for a in (self.p_out, self.p_u, self.r_u, self.r_e)), self.p, self.m, 3 * self.p,
-                out.ctypes.data, u_out.ctypes.data, out.strides[0], u_out.strides[0])
+    def _prepare(self, out, u_out):
+        """What both loops bind to local names: the raw functions, flags and addresses of the two instances
+        (calls both loops make), sigma, the value references and the result rows."""
+        P, R = _Raw3(self.plant, "plant"), _Raw3(self.reg, "regulator")
+        return (P, R, P.c, R.c, P.set_int, R.set_int, P.get, R.get, P.set, R.set, P.step, R.step, P.flags, R.flags,
+                P.f, R.f, P.last_addr, R.last_addr, addressof(self.sigma), self.sigma, addressof(self.p_sigma),
+                addressof(self.r_sigma), *(addressof(a) for a in (self.p_out, self.p_u, self.r_u, self.r_e)),
+                self.p, self.m, 3 * self.p, out.ctypes.data, u_out.ctypes.data, out.strides[0], u_out.strides[0])
 
     def exact(self, sigma, t0, h, out, u_out, bar):
         """The exact loop in Event Mode (both FMUs instantiated with eventModeUsed, and initialized)."""
-        P, R = _Raw3(self.plant, "plant"), _Raw3(self.reg, "regulator")
-        pc, rc = P.c, R.c
+        (P, R, pc, rc, p_set_int, r_set_int, p_get, r_get, p_set, r_set, p_step, r_step, pf, rf, pa, ra, p_last,
+         r_last, sig, sig_buf, p_sigma, r_sigma, p_out, p_u, r_u, r_e, p, m, n3, out_row, u_row, out_stride,
+         u_stride) = self._prepare(out, u_out)
         p_enter_event, r_enter_event, p_enter_step, r_enter_step = P.enter_event, R.enter_event, P.enter_step, \
             R.enter_step
-        p_set_int, r_set_int, p_get, r_get, p_set, r_set = P.set_int, R.set_int, P.get, R.get, P.set, R.set
-        p_update, r_update, p_step, r_step = P.update, R.update, P.step, R.step
-        pf, rf, pa, ra = P.flags, R.flags, P.f, R.f
-        p_next, r_next, p_last, r_last = P.next_addr, R.next_addr, P.last_addr, R.last_addr
-        (sig, sig_buf, p_sigma, r_sigma, p_out, p_u, r_u, r_e, p, m, n3, out_row, u_row, out_stride,
-         u_stride) = self._buffers(out, u_out)
+        p_update, r_update, p_next, r_next = P.update, R.update, P.next_addr, R.next_addr
         after_step = self._after_step
         for k in range(sigma.shape[0]):
             self.k = k
@@ -295,14 +294,9 @@ class _Loop3(_Loop):
 
     def jacobi(self, sigma, t0, h, out, u_out, bar):
         """The Step-Mode-only loop (eventModeUsed = false): read all outputs, set all inputs, step both."""
-        P, R = _Raw3(self.plant, "plant"), _Raw3(self.reg, "regulator")
-        pc, rc = P.c, R.c
-        p_set_int, r_set_int, p_get, r_get, p_set, r_set = P.set_int, R.set_int, P.get, R.get, P.set, R.set
-        p_step, r_step = P.step, R.step
-        pf, rf, pa, ra = P.flags, R.flags, P.f, R.f
-        p_last, r_last = P.last_addr, R.last_addr
-        (sig, sig_buf, p_sigma, r_sigma, p_out, p_u, r_u, r_e, p, m, n3, out_row, u_row, out_stride,
-         u_stride) = self._buffers(out, u_out)
+        (P, R, pc, rc, p_set_int, r_set_int, p_get, r_get, p_set, r_set, p_step, r_step, pf, rf, pa, ra, p_last,
+         r_last, sig, sig_buf, p_sigma, r_sigma, p_out, p_u, r_u, r_e, p, m, n3, out_row, u_row, out_stride,
+         u_stride) = self._prepare(out, u_out)
         after_step = self._after_step
         for k in range(sigma.shape[0]):
             self.k = k
