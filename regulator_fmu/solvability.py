@@ -375,6 +375,17 @@ def _diagnose(exc, As, Bs, dual):
             "quadratic Lyapunov function for the closed modes (the LMI found none)")
 
 
+def _lmi_condition(key, gains, As, Bs, options):
+    """``(result or None, Condition)`` of the stabilizability (state feedback) or detectability (output
+    injection, the dual) LMI: its rates when it is solved, what fails when it is not."""
+    dual = key == "detectability"
+    try:
+        res = gains(As, Bs, options, what="output injection" if dual else "state feedback")
+    except SolverError as exc:
+        return None, Condition(key, TITLES[key], False, _diagnose(exc, As, Bs, dual), necessary=False)
+    return res, Condition(key, TITLES[key], True, _rates(res), necessary=False)
+
+
 def _check_solvability(spec, feedback_options, observer_options, internal, progress):
     spec, Qo = minimal_exosystem(spec)
     n, ng, n_e = spec.n, spec.ng, spec.n_e
@@ -456,19 +467,9 @@ def _check_solvability(spec, feedback_options, observer_options, internal, progr
     else:
         progress("state-feedback LMI")
         As, Bs = [mo.A for mo in spec.modes], [mo.B for mo in spec.modes]
-        try:
-            feedback = state_feedback_gains(As, Bs, feedback_options, what="state feedback")
-            cond_s = Condition("stabilizability", TITLES["stabilizability"], True, _rates(feedback), necessary=False)
-        except SolverError as exc:
-            cond_s = Condition("stabilizability", TITLES["stabilizability"], False, _diagnose(exc, As, Bs, False),
-                               necessary=False)
+        feedback, cond_s = _lmi_condition("stabilizability", state_feedback_gains, As, Bs, feedback_options)
         progress("output-injection LMI")
-        try:
-            observer = output_injection_gains(Ae, Ee, observer_options, what="output injection")
-            cond_d = Condition("detectability", TITLES["detectability"], True, _rates(observer), necessary=False)
-        except SolverError as exc:
-            cond_d = Condition("detectability", TITLES["detectability"], False, _diagnose(exc, Ae, Ee, True),
-                               necessary=False)
+        observer, cond_d = _lmi_condition("detectability", output_injection_gains, Ae, Ee, observer_options)
     conds = [cond_i, cond_ii, cond_eq, cond_s, cond_d]
 
     comparisons = {}
