@@ -86,16 +86,8 @@ def model_structure(interface, parent=None):
 def model_description_xml(interface, guid, model_identifier, source_files, generation_tool):
     """The FMI 3.0 Co-Simulation ``modelDescription.xml`` (bytes) of a native FMU.
 
-    Parameters
-    ----------
-    interface : Interface
-    guid : str
-        The ``instantiationToken``.
-    model_identifier : str
-    source_files : sequence of str
-        Unused (FMI 3.0 lists them in ``sources/buildDescription.xml``); kept for the
-        signature shared with :func:`plant_fmu.fmi.fmi2.model_description_xml`.
-    generation_tool : str
+    The parameters of :func:`plant_fmu.fmi.fmi2.model_description_xml`: ``guid`` is written as the
+    ``instantiationToken``; ``source_files`` is unused (FMI 3.0 lists them in ``sources/buildDescription.xml``).
     """
     del source_files
     root = {"fmiVersion": FMI_VERSION, "modelName": interface.model_name, "instantiationToken": guid,
