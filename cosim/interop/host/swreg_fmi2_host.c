@@ -71,9 +71,11 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(ap);
 }
 
-static void load(Fmu *f, const char *dir, const char *id, const char *guid, const char *instance) {
+/* Load, instantiate and initialize the FMU h of the config. */
+static void load(Fmu *f, const HostFmu *h, const char *instance) {
+    const char *dir = h->dir;
     char uri[4200];
-    f->lib = host_load_library(dir, SWREG_FMI2_PLATFORM, id);
+    f->lib = host_load_library(dir, SWREG_FMI2_PLATFORM, h->id);
     f->instantiate = (Instantiate)sym(f->lib, "fmi2Instantiate");
     f->setup = (SetupExperiment)sym(f->lib, "fmi2SetupExperiment");
     f->enter_init = (Simple)sym(f->lib, "fmi2EnterInitializationMode");
@@ -86,51 +88,44 @@ static void load(Fmu *f, const char *dir, const char *id, const char *guid, cons
     f->do_step = (DoStep)sym(f->lib, "fmi2DoStep");
     static fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     snprintf(uri, sizeof uri, "file://%s/resources", dir);
-    f->c = f->instantiate(instance, fmi2CoSimulation, guid, uri, &cb, 0, 1);
+    f->c = f->instantiate(instance, fmi2CoSimulation, h->guid, uri, &cb, 0, 1);
     if (!f->c) die("fmi2Instantiate failed for", dir);
     if (f->setup(f->c, 0, 0.0, 0.0, 0, 0.0) > fmi2Warning) die("fmi2SetupExperiment failed for", dir);
     if (f->enter_init(f->c) > fmi2Warning || f->exit_init(f->c) > fmi2Warning) die("initialization failed for", dir);
 }
 
-int main(int argc, char **argv) {
-    if (argc != 2) die("usage: swreg_fmi_host CONFIG", NULL);
-    HostConfig c;
-    host_read_config(argv[1], &c);
-    const int p = c.p, m = c.m, K = c.K, timing = c.timing;
-    const double ts = c.ts;
-    const int *sigma = c.sigma;
-    const fmi2ValueReference *ps = c.plant.sigma, *pe = c.plant.e, *pu = c.plant.u;
-    const fmi2ValueReference *rs = c.reg.sigma, *re = c.reg.e, *ru = c.reg.u;
+/* Terminate and free the instance, the library stays loaded. */
+static void unload(Fmu *f) {
+    f->terminate(f->c);
+    f->free_instance(f->c);
+}
 
+int main(int argc, char **argv) {
+    HostConfig c;
+    host_start(argc, argv, &c);
     Fmu plant, reg;
-    load(&plant, c.plant.dir, c.plant.id, c.plant.guid, "plant");
-    load(&reg, c.reg.dir, c.reg.id, c.reg.guid, "regulator");
+    load(&plant, &c.plant, "plant");
+    load(&reg, &c.reg, "regulator");
     double e[MAXV], u[MAXV];
     double t_start = host_now_ns();
-    for (int k = 0; k < K; k++) {
-        double t = k * ts; /* from the integer counter, never accumulated */
-        fmi2Integer s = sigma[k];
-        if (plant.set_integer(plant.c, ps, 1, &s) > fmi2Warning || reg.set_integer(reg.c, rs, 1, &s) > fmi2Warning)
+    for (int k = 0; k < c.K; k++) {
+        double t = k * c.ts; /* from the integer counter, never accumulated */
+        fmi2Integer s = c.sigma[k];
+        if (plant.set_integer(plant.c, c.plant.sigma, 1, &s) > fmi2Warning ||
+            reg.set_integer(reg.c, c.reg.sigma, 1, &s) > fmi2Warning)
             die("fmi2SetInteger(sigma) failed", NULL);
-        if (plant.get_real(plant.c, pe, p, e) > fmi2Warning) die("fmi2GetReal(e) failed", NULL);
-        if (reg.set_real(reg.c, re, p, e) > fmi2Warning) die("fmi2SetReal(e) failed", NULL);
-        if (reg.get_real(reg.c, ru, m, u) > fmi2Warning) die("fmi2GetReal(u) failed", NULL);
-        if (plant.set_real(plant.c, pu, m, u) > fmi2Warning) die("fmi2SetReal(u) failed", NULL);
-        if (!timing || k == K - 1) {
-            printf("%d", k);
-            for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
-            printf("\n");
-        }
-        if (plant.do_step(plant.c, t, ts, 1) > fmi2Warning || reg.do_step(reg.c, t, ts, 1) > fmi2Warning) {
+        if (plant.get_real(plant.c, c.plant.e, c.p, e) > fmi2Warning) die("fmi2GetReal(e) failed", NULL);
+        if (reg.set_real(reg.c, c.reg.e, c.p, e) > fmi2Warning) die("fmi2SetReal(e) failed", NULL);
+        if (reg.get_real(reg.c, c.reg.u, c.m, u) > fmi2Warning) die("fmi2GetReal(u) failed", NULL);
+        if (plant.set_real(plant.c, c.plant.u, c.m, u) > fmi2Warning) die("fmi2SetReal(u) failed", NULL);
+        host_print_sample(&c, k, e);
+        if (plant.do_step(plant.c, t, c.ts, 1) > fmi2Warning || reg.do_step(reg.c, t, c.ts, 1) > fmi2Warning) {
             fprintf(stderr, "swreg_fmi_host: fmi2DoStep refused at sample %d\n", k);
             return 1;
         }
     }
-    if (timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / K);
-    plant.terminate(plant.c);
-    reg.terminate(reg.c);
-    plant.free_instance(plant.c);
-    reg.free_instance(reg.c);
-    free(c.sigma);
+    host_finish(&c, t_start);
+    unload(&plant);
+    unload(&reg);
     return 0;
 }

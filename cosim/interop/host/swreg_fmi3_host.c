@@ -76,9 +76,11 @@ static void check(fmi3Status status, const Fmu *f, const char *call) {
     }
 }
 
-static void load(Fmu *f, const char *dir, const char *id, const char *token, const char *instance) {
+/* Load, instantiate (eventModeUsed) and initialize the FMU h of the config: it ends in Event Mode. */
+static void load(Fmu *f, const HostFmu *h, const char *instance) {
+    const char *dir = h->dir;
     char resources[4200];
-    f->lib = host_load_library(dir, SWREG_FMI3_PLATFORM, id);
+    f->lib = host_load_library(dir, SWREG_FMI3_PLATFORM, h->id);
     f->name = instance;
     Instantiate instantiate = (Instantiate)sym(f->lib, "fmi3InstantiateCoSimulation");
     EnterInit enter_init = (EnterInit)sym(f->lib, "fmi3EnterInitializationMode");
@@ -94,7 +96,7 @@ static void load(Fmu *f, const char *dir, const char *id, const char *token, con
     f->do_step = (DoStep)sym(f->lib, "fmi3DoStep");
     snprintf(resources, sizeof resources, "%s/resources/", dir);
     /* eventModeUsed = true, earlyReturnAllowed = false, no intermediate variables */
-    f->c = instantiate(instance, token, resources, false, true, true, false, NULL, 0, (void *)instance, log_message,
+    f->c = instantiate(instance, h->guid, resources, false, true, true, false, NULL, 0, (void *)instance, log_message,
                        NULL);
     if (!f->c) die("fmi3InstantiateCoSimulation failed for", dir);
     check(enter_init(f->c, false, 0.0, 0.0, false, 0.0), f, "fmi3EnterInitializationMode");
@@ -110,57 +112,49 @@ static int update(const Fmu *f) {
     return again ? 1 : 0;
 }
 
-int main(int argc, char **argv) {
-    if (argc != 2) die("usage: swreg_fmi3_host CONFIG", NULL);
-    HostConfig c;
-    host_read_config(argv[1], &c);
-    const int p = c.p, m = c.m, K = c.K, timing = c.timing;
-    const double ts = c.ts;
-    const int *sigma = c.sigma;
-    const fmi3ValueReference *ps = c.plant.sigma, *pe = c.plant.e, *pu = c.plant.u;
-    const fmi3ValueReference *rs = c.reg.sigma, *re = c.reg.e, *ru = c.reg.u;
+/* Terminate and free the instance, the library stays loaded. */
+static void unload(Fmu *f) {
+    f->terminate(f->c);
+    f->free_instance(f->c);
+}
 
+int main(int argc, char **argv) {
+    HostConfig c;
+    host_start(argc, argv, &c);
     Fmu plant, reg;
-    load(&plant, c.plant.dir, c.plant.id, c.plant.guid, "plant");
-    load(&reg, c.reg.dir, c.reg.id, c.reg.guid, "regulator");
+    load(&plant, &c.plant, "plant");
+    load(&reg, &c.reg, "regulator");
     double e[MAXV], u[MAXV];
     double t_start = host_now_ns();
-    for (int k = 0; k < K; k++) {
-        double t = k * ts; /* from the integer counter, never accumulated */
-        fmi3Int32 s = sigma[k];
+    for (int k = 0; k < c.K; k++) {
+        double t = k * c.ts; /* from the integer counter, never accumulated */
+        fmi3Int32 s = c.sigma[k];
         if (k > 0) {
             check(plant.enter_event(plant.c), &plant, "fmi3EnterEventMode");
             check(reg.enter_event(reg.c), &reg, "fmi3EnterEventMode");
         }
-        check(plant.set_int(plant.c, ps, 1, &s, 1), &plant, "fmi3SetInt32(sigma)");
-        check(reg.set_int(reg.c, rs, 1, &s, 1), &reg, "fmi3SetInt32(sigma)");
+        check(plant.set_int(plant.c, c.plant.sigma, 1, &s, 1), &plant, "fmi3SetInt32(sigma)");
+        check(reg.set_int(reg.c, c.reg.sigma, 1, &s, 1), &reg, "fmi3SetInt32(sigma)");
         for (int it = 0;; it++) {
-            check(plant.get(plant.c, pe, (size_t)p, e, (size_t)p), &plant, "fmi3GetFloat64(e)");
-            check(reg.set(reg.c, re, (size_t)p, e, (size_t)p), &reg, "fmi3SetFloat64(e)");
-            check(reg.get(reg.c, ru, (size_t)m, u, (size_t)m), &reg, "fmi3GetFloat64(u)");
-            check(plant.set(plant.c, pu, (size_t)m, u, (size_t)m), &plant, "fmi3SetFloat64(u)");
+            check(plant.get(plant.c, c.plant.e, (size_t)c.p, e, (size_t)c.p), &plant, "fmi3GetFloat64(e)");
+            check(reg.set(reg.c, c.reg.e, (size_t)c.p, e, (size_t)c.p), &reg, "fmi3SetFloat64(e)");
+            check(reg.get(reg.c, c.reg.u, (size_t)c.m, u, (size_t)c.m), &reg, "fmi3GetFloat64(u)");
+            check(plant.set(plant.c, c.plant.u, (size_t)c.m, u, (size_t)c.m), &plant, "fmi3SetFloat64(u)");
             int again = update(&plant);
             again |= update(&reg);
             if (!again) break;
             if (it + 1 >= MAX_ITERATIONS) die("the event iteration does not end", NULL);
         }
-        if (!timing || k == K - 1) {
-            printf("%d", k);
-            for (int j = 0; j < p; j++) printf(" %.17g", e[j]);
-            printf("\n");
-        }
+        host_print_sample(&c, k, e);
         check(plant.enter_step(plant.c), &plant, "fmi3EnterStepMode");
         check(reg.enter_step(reg.c), &reg, "fmi3EnterStepMode");
         fmi3Boolean event = false, stop = false, early = false;
         fmi3Float64 reached = 0.0;
-        check(plant.do_step(plant.c, t, ts, true, &event, &stop, &early, &reached), &plant, "fmi3DoStep");
-        check(reg.do_step(reg.c, t, ts, true, &event, &stop, &early, &reached), &reg, "fmi3DoStep");
+        check(plant.do_step(plant.c, t, c.ts, true, &event, &stop, &early, &reached), &plant, "fmi3DoStep");
+        check(reg.do_step(reg.c, t, c.ts, true, &event, &stop, &early, &reached), &reg, "fmi3DoStep");
     }
-    if (timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / K);
-    plant.terminate(plant.c);
-    reg.terminate(reg.c);
-    plant.free_instance(plant.c);
-    reg.free_instance(reg.c);
-    free(c.sigma);
+    host_finish(&c, t_start);
+    unload(&plant);
+    unload(&reg);
     return 0;
 }

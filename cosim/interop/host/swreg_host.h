@@ -1,7 +1,7 @@
 /*
  * swreg_host.h: what swreg's FMI 2.0 and FMI 3.0 C hosts share (swreg, MIT licence): loading an FMU's binary
  * (LoadLibrary/GetProcAddress on Windows, dlopen/dlsym elsewhere), the binary folders of the platform the host
- * is built for, a monotonic clock, and the config parser.
+ * is built for, a monotonic clock, the config parser, and the start, output line and end of the loop.
  *
  * Define SWREG_HOST_NAME (the program's name, for messages) before including this file.
  *
@@ -64,12 +64,12 @@ static void die(const char *what, const char *detail) {
 
 /* Load binaries/<platform>/<id><ext> of the extracted FMU in dir; dies with the loader's message. */
 static void *host_load_library(const char *dir, const char *platform, const char *id) {
-    char path[4200];
+    char path[4500]; /* a HostFmu folder, id and the platform fit */
     snprintf(path, sizeof path, "%s/binaries/%s/%s%s", dir, platform, id, SWREG_LIB_EXT);
 #ifdef _WIN32
     HMODULE lib = LoadLibraryA(path);
     if (!lib) {
-        char msg[4400];
+        char msg[4600];
         snprintf(msg, sizeof msg, "%s (error %lu)", path, (unsigned long)GetLastError());
         die("cannot load the FMU binary", msg);
     }
@@ -156,6 +156,27 @@ static void host_read_config(const char *path, HostConfig *c) {
     }
     fclose(cfg);
     if (c->p <= 0 || c->m <= 0 || c->p > MAXV || c->m > MAXV || c->ts <= 0 || c->K == 0) die("incomplete config", path);
+}
+
+/* The host's start: the command line "NAME CONFIG" and the config it names, read into c. */
+static void host_start(int argc, char **argv, HostConfig *c) {
+    if (argc != 2) die("usage: " SWREG_HOST_NAME " CONFIG", NULL);
+    host_read_config(argv[1], c);
+}
+
+/* The line of sample k: k, then e[1..p] with 17 significant digits (with timing, the last sample's only). */
+static void host_print_sample(const HostConfig *c, int k, const double *e) {
+    if (c->timing && k != c->K - 1) return;
+    printf("%d", k);
+    for (int j = 0; j < c->p; j++) printf(" %.17g", e[j]);
+    printf("\n");
+}
+
+/* The end of the loop: with timing, "ns_per_sample X" for the loop begun at t_start; the config's modes freed. */
+static void host_finish(HostConfig *c, double t_start) {
+    if (c->timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / c->K);
+    free(c->sigma);
+    c->sigma = NULL;
 }
 
 #endif

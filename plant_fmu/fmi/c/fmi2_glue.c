@@ -98,8 +98,7 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     INSTANCE(c);
-    (void)nCategories;
-    (void)categories;
+    SWREG_UNUSED(nCategories, categories);
     in->logging_on = loggingOn ? 1 : 0;
     return fmi2OK;
 }
@@ -117,8 +116,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
     const char *name = instanceName ? instanceName : "?";
     char text[256];
-    (void)fmuResourceLocation;
-    (void)visible;
+    SWREG_UNUSED(fmuResourceLocation, visible);
     if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
     if (!instanceName || !instanceName[0]) {
         log_probe(name, functions, "fmi2Instantiate: the instance name is empty");
@@ -162,10 +160,7 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     INSTANCE(c);
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
+    SWREG_UNUSED(toleranceDefined, tolerance, stopTimeDefined, stopTime);
     if (PHASE != PH_INSTANTIATED) return wrong_state(in, "fmi2SetupExperiment");
     if (!isfinite(startTime)) return fail(in, "fmi2SetupExperiment: the start time is not finite");
     in->core.d.t0 = startTime;
@@ -244,8 +239,7 @@ static fmi2Status no_such_type(Instance *in, const char *fn, size_t nvr, const c
 #define NO_TYPE(fn, ctype, tname)                                                                                \
     fmi2Status fn(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, ctype value[]) {                  \
         INSTANCE(c);                                                                                             \
-        (void)vr;                                                                                                \
-        (void)value;                                                                                             \
+        SWREG_UNUSED(vr, value);                                                                                 \
         return no_such_type(in, #fn, nvr, tname);                                                                \
     }
 
@@ -299,32 +293,21 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     INSTANCE(c);
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
+    SWREG_UNUSED(vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown);
     return fail(in, "fmi2GetDirectionalDerivative is not provided (providesDirectionalDerivative=false)");
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
+    SWREG_UNUSED(vr, nvr, order, value);
     return fail(in, "fmi2SetRealInputDerivatives is not provided (canInterpolateInputs=false)");
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
+    SWREG_UNUSED(vr, nvr, order, value);
     return fail(in, "fmi2GetRealOutputDerivatives is not provided (maxOutputDerivativeOrder=0)");
 }
 
@@ -350,8 +333,7 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
     INSTANCE(c);
-    (void)s;
-    (void)value;
+    SWREG_UNUSED(s, value);
     swreg_log(&in->core, SWREG_DISCARD, "fmi2GetStatus: no asynchronous step is pending");
     return fmi2Discard;
 }

@@ -218,9 +218,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
+    SWREG_UNUSED(instantiationToken, resourcePath, visible);
     log_probe(instanceName ? instanceName : "?", instanceEnvironment, logMessage, loggingOn,
               "fmi3InstantiateModelExchange: this FMU supports Co-Simulation only");
     return NULL;
@@ -232,12 +230,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
                                                fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
                                                fmi3LockPreemptionCallback lockPreemption,
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
-    (void)clockUpdate;
-    (void)lockPreemption;
-    (void)unlockPreemption;
+    SWREG_UNUSED(instantiationToken, resourcePath, visible, clockUpdate, lockPreemption, unlockPreemption);
     log_probe(instanceName ? instanceName : "?", instanceEnvironment, logMessage, loggingOn,
               "fmi3InstantiateScheduledExecution: this FMU supports Co-Simulation only");
     return NULL;
@@ -253,8 +246,7 @@ void fmi3FreeInstance(fmi3Instance c) {
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     INSTANCE(c);
-    (void)toleranceDefined;
-    (void)tolerance;
+    SWREG_UNUSED(toleranceDefined, tolerance);
     if (PHASE != PH_INSTANTIATED) return wrong_state(in, "fmi3EnterInitializationMode");
     if (!isfinite(startTime)) return fail(in, "fmi3EnterInitializationMode: the start time is not finite");
     if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))
@@ -383,18 +375,14 @@ static fmi3Status no_such_type(Instance *in, const char *fn, size_t nvr, const c
 #define NO_TYPE_GET(fn, ctype, tname)                                                                            \
     fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, ctype values[], size_t nValues) {   \
         INSTANCE(c);                                                                                             \
-        (void)vr;                                                                                                \
-        (void)values;                                                                                            \
-        (void)nValues;                                                                                           \
+        SWREG_UNUSED(vr, values, nValues);                                                                       \
         return no_such_type(in, #fn, nvr, tname);                                                                \
     }
 #define NO_TYPE_SET(fn, ctype, tname)                                                                            \
     fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const ctype values[],               \
                   size_t nValues) {                                                                              \
         INSTANCE(c);                                                                                             \
-        (void)vr;                                                                                                \
-        (void)values;                                                                                            \
-        (void)nValues;                                                                                           \
+        SWREG_UNUSED(vr, values, nValues);                                                                       \
         return no_such_type(in, #fn, nvr, tname);                                                                \
     }
 
@@ -422,34 +410,26 @@ NO_TYPE_SET(fmi3SetString, fmi3String, "String")
 fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
                          fmi3Binary values[], size_t nValues) {
     INSTANCE(c);
-    (void)vr;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
+    SWREG_UNUSED(vr, valueSizes, values, nValues);
     return no_such_type(in, "fmi3GetBinary", nvr, "Binary");
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
                          const fmi3Binary values[], size_t nValues) {
     INSTANCE(c);
-    (void)vr;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
+    SWREG_UNUSED(vr, valueSizes, values, nValues);
     return no_such_type(in, "fmi3SetBinary", nvr, "Binary");
 }
 
 fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)values;
+    SWREG_UNUSED(vr, values);
     return no_such_type(in, "fmi3GetClock", nvr, "Clock");
 }
 
 fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Clock values[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)values;
+    SWREG_UNUSED(vr, values);
     return no_such_type(in, "fmi3SetClock", nvr, "Clock");
 }
 
@@ -527,8 +507,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference valueReference,
                                                size_t *nDependencies) {
     INSTANCE(c);
-    (void)valueReference;
-    (void)nDependencies;
+    SWREG_UNUSED(valueReference, nDependencies);
     return NOT_PROVIDED(in, "fmi3GetNumberOfVariableDependencies (the dependencies are in modelDescription.xml)");
 }
 
@@ -537,12 +516,8 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference depend
                                        size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[],
                                        size_t nDependencies) {
     INSTANCE(c);
-    (void)dependent;
-    (void)elementIndicesOfDependent;
-    (void)independents;
-    (void)elementIndicesOfIndependents;
-    (void)dependencyKinds;
-    (void)nDependencies;
+    SWREG_UNUSED(dependent, elementIndicesOfDependent, independents, elementIndicesOfIndependents, dependencyKinds,
+                 nDependencies);
     return NOT_PROVIDED(in, "fmi3GetVariableDependencies (the dependencies are in modelDescription.xml)");
 }
 
@@ -550,14 +525,7 @@ fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference
                                         const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
                                         size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
     INSTANCE(c);
-    (void)unknowns;
-    (void)nUnknowns;
-    (void)knowns;
-    (void)nKnowns;
-    (void)seed;
-    (void)nSeed;
-    (void)sensitivity;
-    (void)nSensitivity;
+    SWREG_UNUSED(unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
     return NOT_PROVIDED(in, "fmi3GetDirectionalDerivative (providesDirectionalDerivatives = false)");
 }
 
@@ -565,14 +533,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unk
                                     const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
                                     size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
     INSTANCE(c);
-    (void)unknowns;
-    (void)nUnknowns;
-    (void)knowns;
-    (void)nKnowns;
-    (void)seed;
-    (void)nSeed;
-    (void)sensitivity;
-    (void)nSensitivity;
+    SWREG_UNUSED(unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
     return NOT_PROVIDED(in, "fmi3GetAdjointDerivative (providesAdjointDerivatives = false)");
 }
 
@@ -591,76 +552,54 @@ fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 intervals[],
                                   fmi3IntervalQualifier qualifiers[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)intervals;
-    (void)qualifiers;
+    SWREG_UNUSED(vr, nvr, intervals, qualifiers);
     return NO_CLOCKS(in, "fmi3GetIntervalDecimal");
 }
 
 fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
                                    fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)counters;
-    (void)resolutions;
-    (void)qualifiers;
+    SWREG_UNUSED(vr, nvr, counters, resolutions, qualifiers);
     return NO_CLOCKS(in, "fmi3GetIntervalFraction");
 }
 
 fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)shifts;
+    SWREG_UNUSED(vr, nvr, shifts);
     return NO_CLOCKS(in, "fmi3GetShiftDecimal");
 }
 
 fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
                                 fmi3UInt64 resolutions[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)counters;
-    (void)resolutions;
+    SWREG_UNUSED(vr, nvr, counters, resolutions);
     return NO_CLOCKS(in, "fmi3GetShiftFraction");
 }
 
 fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                   const fmi3Float64 intervals[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)intervals;
+    SWREG_UNUSED(vr, nvr, intervals);
     return NO_CLOCKS(in, "fmi3SetIntervalDecimal");
 }
 
 fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                    const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)counters;
-    (void)resolutions;
+    SWREG_UNUSED(vr, nvr, counters, resolutions);
     return NO_CLOCKS(in, "fmi3SetIntervalFraction");
 }
 
 fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 shifts[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)shifts;
+    SWREG_UNUSED(vr, nvr, shifts);
     return NO_CLOCKS(in, "fmi3SetShiftDecimal");
 }
 
 fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                 const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)counters;
-    (void)resolutions;
+    SWREG_UNUSED(vr, nvr, counters, resolutions);
     return NO_CLOCKS(in, "fmi3SetShiftFraction");
 }
 
@@ -671,19 +610,14 @@ fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clockReference, fmi3Float64 activationTime) {
     INSTANCE(c);
-    (void)clockReference;
-    (void)activationTime;
+    SWREG_UNUSED(clockReference, activationTime);
     return NOT_PROVIDED(in, "fmi3ActivateModelPartition (Scheduled Execution)");
 }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
     INSTANCE(c);
-    (void)vr;
-    (void)nvr;
-    (void)orders;
-    (void)values;
-    (void)nValues;
+    SWREG_UNUSED(vr, nvr, orders, values, nValues);
     return NOT_PROVIDED(in, "fmi3GetOutputDerivatives (maxOutputDerivativeOrder = 0)");
 }
 
@@ -698,9 +632,7 @@ fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     INSTANCE(c);
-    (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
+    SWREG_UNUSED(noSetFMUStatePriorToCurrentPoint, enterEventMode, terminateSimulation);
     return ME_ONLY(in, "fmi3CompletedIntegratorStep");
 }
 
@@ -712,36 +644,31 @@ fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
     INSTANCE(c);
-    (void)continuousStates;
-    (void)nContinuousStates;
+    SWREG_UNUSED(continuousStates, nContinuousStates);
     return ME_ONLY(in, "fmi3SetContinuousStates");
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 derivatives[], size_t nContinuousStates) {
     INSTANCE(c);
-    (void)derivatives;
-    (void)nContinuousStates;
+    SWREG_UNUSED(derivatives, nContinuousStates);
     return ME_ONLY(in, "fmi3GetContinuousStateDerivatives");
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
     INSTANCE(c);
-    (void)eventIndicators;
-    (void)nEventIndicators;
+    SWREG_UNUSED(eventIndicators, nEventIndicators);
     return ME_ONLY(in, "fmi3GetEventIndicators");
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 continuousStates[], size_t nContinuousStates) {
     INSTANCE(c);
-    (void)continuousStates;
-    (void)nContinuousStates;
+    SWREG_UNUSED(continuousStates, nContinuousStates);
     return ME_ONLY(in, "fmi3GetContinuousStates");
 }
 
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[], size_t nContinuousStates) {
     INSTANCE(c);
-    (void)nominals;
-    (void)nContinuousStates;
+    SWREG_UNUSED(nominals, nContinuousStates);
     return ME_ONLY(in, "fmi3GetNominalsOfContinuousStates");
 }
 

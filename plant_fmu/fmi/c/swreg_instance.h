@@ -26,6 +26,11 @@ typedef enum { SWREG_OK = 0, SWREG_WARNING = 1, SWREG_DISCARD = 2, SWREG_ERROR =
 /* Relative tolerance of "on the sample grid", in samples. */
 #define SWREG_GRID_TOL 1e-9
 
+/* SWREG_UNUSED(a, b, ...): the adapter's functions that the FMU does not provide take arguments they never read;
+   passing them to this empty function says so in one line (-Wunused-parameter) and compiles to nothing. */
+static inline void swreg_unused(int none, ...) { (void)none; }
+#define SWREG_UNUSED(...) swreg_unused(0, __VA_ARGS__)
+
 typedef void (*SwregLogger)(void *owner, SwregStatus status, const char *text);
 /* The adapter's memory functions (FMI 2.0: the importer's callbacks; FMI 3.0: malloc and free). */
 typedef void *(*SwregAlloc)(void *owner, size_t size);
