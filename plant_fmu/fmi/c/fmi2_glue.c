@@ -338,38 +338,36 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
     return fmi2Discard;
 }
 
+/* A status kind this FMU has nothing to report for: fmi2Discard. */
+static fmi2Status no_status(Instance *in, const char *fn, fmi2StatusKind s) {
+    swreg_log(&in->core, SWREG_DISCARD, "%s: status kind %d is not available", fn, (int)s);
+    return fmi2Discard;
+}
+
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
     INSTANCE(c);
     if (!value) return fail(in, "fmi2GetRealStatus: null argument");
-    if (s == fmi2LastSuccessfulTime) {
-        *value = swreg_time(&in->core);
-        return fmi2OK;
-    }
-    swreg_log(&in->core, SWREG_DISCARD, "fmi2GetRealStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    if (s != fmi2LastSuccessfulTime) return no_status(in, "fmi2GetRealStatus", s);
+    *value = swreg_time(&in->core);
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
     INSTANCE(c);
     (void)value;
-    swreg_log(&in->core, SWREG_DISCARD, "fmi2GetIntegerStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return no_status(in, "fmi2GetIntegerStatus", s);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     INSTANCE(c);
     if (!value) return fail(in, "fmi2GetBooleanStatus: null argument");
-    if (s == fmi2Terminated) {
-        *value = fmi2False; /* the FMU never asks to end the simulation */
-        return fmi2OK;
-    }
-    swreg_log(&in->core, SWREG_DISCARD, "fmi2GetBooleanStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    if (s != fmi2Terminated) return no_status(in, "fmi2GetBooleanStatus", s);
+    *value = fmi2False; /* the FMU never asks to end the simulation */
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
     INSTANCE(c);
     (void)value;
-    swreg_log(&in->core, SWREG_DISCARD, "fmi2GetStringStatus: status kind %d is not available", (int)s);
-    return fmi2Discard;
+    return no_status(in, "fmi2GetStringStatus", s);
 }

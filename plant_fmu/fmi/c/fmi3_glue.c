@@ -642,35 +642,19 @@ fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time) {
     return ME_ONLY(in, "fmi3SetTime");
 }
 
-fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
-    INSTANCE(c);
-    SWREG_UNUSED(continuousStates, nContinuousStates);
-    return ME_ONLY(in, "fmi3SetContinuousStates");
-}
+/* the Model Exchange functions of the continuous states and event indicators: one array and its length */
+#define ME_ONLY_ARRAY(fn, ctype)                                                                                 \
+    fmi3Status fn(fmi3Instance c, ctype values[], size_t nValues) {                                              \
+        INSTANCE(c);                                                                                             \
+        SWREG_UNUSED(values, nValues);                                                                           \
+        return ME_ONLY(in, #fn);                                                                                 \
+    }
 
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 derivatives[], size_t nContinuousStates) {
-    INSTANCE(c);
-    SWREG_UNUSED(derivatives, nContinuousStates);
-    return ME_ONLY(in, "fmi3GetContinuousStateDerivatives");
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
-    INSTANCE(c);
-    SWREG_UNUSED(eventIndicators, nEventIndicators);
-    return ME_ONLY(in, "fmi3GetEventIndicators");
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 continuousStates[], size_t nContinuousStates) {
-    INSTANCE(c);
-    SWREG_UNUSED(continuousStates, nContinuousStates);
-    return ME_ONLY(in, "fmi3GetContinuousStates");
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominals[], size_t nContinuousStates) {
-    INSTANCE(c);
-    SWREG_UNUSED(nominals, nContinuousStates);
-    return ME_ONLY(in, "fmi3GetNominalsOfContinuousStates");
-}
+ME_ONLY_ARRAY(fmi3SetContinuousStates, const fmi3Float64)
+ME_ONLY_ARRAY(fmi3GetContinuousStateDerivatives, fmi3Float64)
+ME_ONLY_ARRAY(fmi3GetEventIndicators, fmi3Float64)
+ME_ONLY_ARRAY(fmi3GetContinuousStates, fmi3Float64)
+ME_ONLY_ARRAY(fmi3GetNominalsOfContinuousStates, fmi3Float64)
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
     INSTANCE(c);
