@@ -15,8 +15,7 @@
 #define _POSIX_C_SOURCE 200809L
 #define SWREG_HOST_NAME "swreg_fmi_host"
 #include <stdarg.h>
-
-#include "swreg_host.h"
+#include <stddef.h>
 
 /* The FMI 2.0 types this host needs, declared as the standard defines them. */
 typedef void *fmi2Component;
@@ -59,6 +58,8 @@ typedef struct {
     DoStep do_step;
 } Fmu;
 
+#include "swreg_host.h"
+
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
     (void)env;
@@ -71,8 +72,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(ap);
 }
 
-/* Load, instantiate and initialize the FMU h of the config. */
-static void load(Fmu *f, const HostFmu *h, const char *instance) {
+static void host_open(Fmu *f, const HostFmu *h, const char *instance) {
     const char *dir = h->dir;
     char uri[4200];
     f->lib = host_load_library(dir, SWREG_FMI2_PLATFORM, h->id);
@@ -94,38 +94,29 @@ static void load(Fmu *f, const HostFmu *h, const char *instance) {
     if (f->enter_init(f->c) > fmi2Warning || f->exit_init(f->c) > fmi2Warning) die("initialization failed for", dir);
 }
 
-/* Terminate and free the instance, the library stays loaded. */
-static void unload(Fmu *f) {
+static void host_exchange(Fmu *plant, Fmu *reg, const HostConfig *c, int k, double *e, double *u) {
+    fmi2Integer s = c->sigma[k];
+    if (plant->set_integer(plant->c, c->plant.sigma, 1, &s) > fmi2Warning ||
+        reg->set_integer(reg->c, c->reg.sigma, 1, &s) > fmi2Warning)
+        die("fmi2SetInteger(sigma) failed", NULL);
+    if (plant->get_real(plant->c, c->plant.e, c->p, e) > fmi2Warning) die("fmi2GetReal(e) failed", NULL);
+    if (reg->set_real(reg->c, c->reg.e, c->p, e) > fmi2Warning) die("fmi2SetReal(e) failed", NULL);
+    if (reg->get_real(reg->c, c->reg.u, c->m, u) > fmi2Warning) die("fmi2GetReal(u) failed", NULL);
+    if (plant->set_real(plant->c, c->plant.u, c->m, u) > fmi2Warning) die("fmi2SetReal(u) failed", NULL);
+}
+
+static int host_step(Fmu *plant, Fmu *reg, const HostConfig *c, int k) {
+    double t = k * c->ts; /* from the integer counter, never accumulated */
+    if (plant->do_step(plant->c, t, c->ts, 1) > fmi2Warning || reg->do_step(reg->c, t, c->ts, 1) > fmi2Warning) {
+        fprintf(stderr, "swreg_fmi_host: fmi2DoStep refused at sample %d\n", k);
+        return 1;
+    }
+    return 0;
+}
+
+static void host_close(Fmu *f) {
     f->terminate(f->c);
     f->free_instance(f->c);
 }
 
-int main(int argc, char **argv) {
-    HostConfig c;
-    host_start(argc, argv, &c);
-    Fmu plant, reg;
-    load(&plant, &c.plant, "plant");
-    load(&reg, &c.reg, "regulator");
-    double e[MAXV], u[MAXV];
-    double t_start = host_now_ns();
-    for (int k = 0; k < c.K; k++) {
-        double t = k * c.ts; /* from the integer counter, never accumulated */
-        fmi2Integer s = c.sigma[k];
-        if (plant.set_integer(plant.c, c.plant.sigma, 1, &s) > fmi2Warning ||
-            reg.set_integer(reg.c, c.reg.sigma, 1, &s) > fmi2Warning)
-            die("fmi2SetInteger(sigma) failed", NULL);
-        if (plant.get_real(plant.c, c.plant.e, c.p, e) > fmi2Warning) die("fmi2GetReal(e) failed", NULL);
-        if (reg.set_real(reg.c, c.reg.e, c.p, e) > fmi2Warning) die("fmi2SetReal(e) failed", NULL);
-        if (reg.get_real(reg.c, c.reg.u, c.m, u) > fmi2Warning) die("fmi2GetReal(u) failed", NULL);
-        if (plant.set_real(plant.c, c.plant.u, c.m, u) > fmi2Warning) die("fmi2SetReal(u) failed", NULL);
-        host_print_sample(&c, k, e);
-        if (plant.do_step(plant.c, t, c.ts, 1) > fmi2Warning || reg.do_step(reg.c, t, c.ts, 1) > fmi2Warning) {
-            fprintf(stderr, "swreg_fmi_host: fmi2DoStep refused at sample %d\n", k);
-            return 1;
-        }
-    }
-    host_finish(&c, t_start);
-    unload(&plant);
-    unload(&reg);
-    return 0;
-}
+int main(int argc, char **argv) { return host_main(argc, argv); }

@@ -17,8 +17,8 @@
 #define _POSIX_C_SOURCE 200809L
 #define SWREG_HOST_NAME "swreg_fmi3_host"
 #include <stdbool.h>
-
-#include "swreg_host.h"
+#include <stddef.h>
+#include <stdint.h>
 
 /* The FMI 3.0 types this host needs, declared as the standard defines them. */
 typedef void *fmi3Instance;
@@ -60,6 +60,8 @@ typedef struct {
     DoStep do_step;
 } Fmu;
 
+#include "swreg_host.h"
+
 #define MAX_ITERATIONS 50
 
 static void log_message(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
@@ -76,8 +78,8 @@ static void check(fmi3Status status, const Fmu *f, const char *call) {
     }
 }
 
-/* Load, instantiate (eventModeUsed) and initialize the FMU h of the config: it ends in Event Mode. */
-static void load(Fmu *f, const HostFmu *h, const char *instance) {
+/* eventModeUsed: the FMU ends in Event Mode. */
+static void host_open(Fmu *f, const HostFmu *h, const char *instance) {
     const char *dir = h->dir;
     char resources[4200];
     f->lib = host_load_library(dir, SWREG_FMI3_PLATFORM, h->id);
@@ -112,49 +114,42 @@ static int update(const Fmu *f) {
     return again ? 1 : 0;
 }
 
-/* Terminate and free the instance, the library stays loaded. */
-static void unload(Fmu *f) {
+/* From the second sample on, Event Mode first; then the exchange again while an FMU asks for it. */
+static void host_exchange(Fmu *plant, Fmu *reg, const HostConfig *c, int k, double *e, double *u) {
+    fmi3Int32 s = c->sigma[k];
+    if (k > 0) {
+        check(plant->enter_event(plant->c), plant, "fmi3EnterEventMode");
+        check(reg->enter_event(reg->c), reg, "fmi3EnterEventMode");
+    }
+    check(plant->set_int(plant->c, c->plant.sigma, 1, &s, 1), plant, "fmi3SetInt32(sigma)");
+    check(reg->set_int(reg->c, c->reg.sigma, 1, &s, 1), reg, "fmi3SetInt32(sigma)");
+    for (int it = 0;; it++) {
+        check(plant->get(plant->c, c->plant.e, (size_t)c->p, e, (size_t)c->p), plant, "fmi3GetFloat64(e)");
+        check(reg->set(reg->c, c->reg.e, (size_t)c->p, e, (size_t)c->p), reg, "fmi3SetFloat64(e)");
+        check(reg->get(reg->c, c->reg.u, (size_t)c->m, u, (size_t)c->m), reg, "fmi3GetFloat64(u)");
+        check(plant->set(plant->c, c->plant.u, (size_t)c->m, u, (size_t)c->m), plant, "fmi3SetFloat64(u)");
+        int again = update(plant);
+        again |= update(reg);
+        if (!again) break;
+        if (it + 1 >= MAX_ITERATIONS) die("the event iteration does not end", NULL);
+    }
+}
+
+/* Step Mode, then fmi3DoStep; a refusal ends the host (check). */
+static int host_step(Fmu *plant, Fmu *reg, const HostConfig *c, int k) {
+    double t = k * c->ts; /* from the integer counter, never accumulated */
+    check(plant->enter_step(plant->c), plant, "fmi3EnterStepMode");
+    check(reg->enter_step(reg->c), reg, "fmi3EnterStepMode");
+    fmi3Boolean event = false, stop = false, early = false;
+    fmi3Float64 reached = 0.0;
+    check(plant->do_step(plant->c, t, c->ts, true, &event, &stop, &early, &reached), plant, "fmi3DoStep");
+    check(reg->do_step(reg->c, t, c->ts, true, &event, &stop, &early, &reached), reg, "fmi3DoStep");
+    return 0;
+}
+
+static void host_close(Fmu *f) {
     f->terminate(f->c);
     f->free_instance(f->c);
 }
 
-int main(int argc, char **argv) {
-    HostConfig c;
-    host_start(argc, argv, &c);
-    Fmu plant, reg;
-    load(&plant, &c.plant, "plant");
-    load(&reg, &c.reg, "regulator");
-    double e[MAXV], u[MAXV];
-    double t_start = host_now_ns();
-    for (int k = 0; k < c.K; k++) {
-        double t = k * c.ts; /* from the integer counter, never accumulated */
-        fmi3Int32 s = c.sigma[k];
-        if (k > 0) {
-            check(plant.enter_event(plant.c), &plant, "fmi3EnterEventMode");
-            check(reg.enter_event(reg.c), &reg, "fmi3EnterEventMode");
-        }
-        check(plant.set_int(plant.c, c.plant.sigma, 1, &s, 1), &plant, "fmi3SetInt32(sigma)");
-        check(reg.set_int(reg.c, c.reg.sigma, 1, &s, 1), &reg, "fmi3SetInt32(sigma)");
-        for (int it = 0;; it++) {
-            check(plant.get(plant.c, c.plant.e, (size_t)c.p, e, (size_t)c.p), &plant, "fmi3GetFloat64(e)");
-            check(reg.set(reg.c, c.reg.e, (size_t)c.p, e, (size_t)c.p), &reg, "fmi3SetFloat64(e)");
-            check(reg.get(reg.c, c.reg.u, (size_t)c.m, u, (size_t)c.m), &reg, "fmi3GetFloat64(u)");
-            check(plant.set(plant.c, c.plant.u, (size_t)c.m, u, (size_t)c.m), &plant, "fmi3SetFloat64(u)");
-            int again = update(&plant);
-            again |= update(&reg);
-            if (!again) break;
-            if (it + 1 >= MAX_ITERATIONS) die("the event iteration does not end", NULL);
-        }
-        host_print_sample(&c, k, e);
-        check(plant.enter_step(plant.c), &plant, "fmi3EnterStepMode");
-        check(reg.enter_step(reg.c), &reg, "fmi3EnterStepMode");
-        fmi3Boolean event = false, stop = false, early = false;
-        fmi3Float64 reached = 0.0;
-        check(plant.do_step(plant.c, t, c.ts, true, &event, &stop, &early, &reached), &plant, "fmi3DoStep");
-        check(reg.do_step(reg.c, t, c.ts, true, &event, &stop, &early, &reached), &reg, "fmi3DoStep");
-    }
-    host_finish(&c, t_start);
-    unload(&plant);
-    unload(&reg);
-    return 0;
-}
+int main(int argc, char **argv) { return host_main(argc, argv); }

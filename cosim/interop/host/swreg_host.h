@@ -1,9 +1,11 @@
 /*
  * swreg_host.h: what swreg's FMI 2.0 and FMI 3.0 C hosts share (swreg, MIT licence): loading an FMU's binary
  * (LoadLibrary/GetProcAddress on Windows, dlopen/dlsym elsewhere), the binary folders of the platform the host
- * is built for, a monotonic clock, the config parser, and the start, output line and end of the loop.
+ * is built for, a monotonic clock, the config parser, and the closed loop (host_main).
  *
- * Define SWREG_HOST_NAME (the program's name, for messages) before including this file.
+ * Define SWREG_HOST_NAME (the program's name, for messages) before including this file.  The host's main is
+ * host_main (the loop below); the host defines, for its FMI version, the type Fmu (before including this file) and
+ * host_open, host_exchange, host_step and host_close.
  *
  * CONFIG is a text file of "key values..." lines (written by cosim.interop.c_host.write_host_config):
  *   plant_dir DIR / plant_id ID / plant_guid GUID   (extracted FMU folder, modelIdentifier, guid or token)
@@ -172,11 +174,36 @@ static void host_print_sample(const HostConfig *c, int k, const double *e) {
     printf("\n");
 }
 
-/* The end of the loop: with timing, "ns_per_sample X" for the loop begun at t_start; the config's modes freed. */
-static void host_finish(HostConfig *c, double t_start) {
-    if (c->timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / c->K);
-    free(c->sigma);
-    c->sigma = NULL;
+/* What each host defines for its FMI version. */
+/* Load, instantiate and initialize the FMU h of the config as f; dies on a failure. */
+static void host_open(Fmu *f, const HostFmu *h, const char *instance);
+/* Sample k before the output line: sigma to both, e from the plant to the regulator, u from it to the plant. */
+static void host_exchange(Fmu *plant, Fmu *reg, const HostConfig *c, int k, double *e, double *u);
+/* Sample k after the output line: both FMUs step from t = k ts over ts; 0, or the exit code of a refusal. */
+static int host_step(Fmu *plant, Fmu *reg, const HostConfig *c, int k);
+/* Terminate and free the instance. */
+static void host_close(Fmu *f);
+
+/* The closed loop of both hosts: "host CONFIG" prints one line a sample: k, then e[1..p] (17 digits). */
+static int host_main(int argc, char **argv) {
+    HostConfig c;
+    Fmu plant, reg;
+    double e[MAXV], u[MAXV];
+    host_start(argc, argv, &c);
+    host_open(&plant, &c.plant, "plant");
+    host_open(&reg, &c.reg, "regulator");
+    double t_start = host_now_ns();
+    for (int k = 0; k < c.K; k++) {
+        host_exchange(&plant, &reg, &c, k, e, u);
+        host_print_sample(&c, k, e);
+        int rc = host_step(&plant, &reg, &c, k);
+        if (rc) return rc;
+    }
+    if (c.timing) printf("ns_per_sample %.3f\n", (host_now_ns() - t_start) / c.K);
+    host_close(&plant);
+    host_close(&reg);
+    free(c.sigma);
+    return 0;
 }
 
 #endif
