@@ -563,45 +563,26 @@ fmi3Status fmi3GetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[]
     return NO_CLOCKS(in, "fmi3GetIntervalFraction");
 }
 
-fmi3Status fmi3GetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, shifts);
-    return NO_CLOCKS(in, "fmi3GetShiftDecimal");
-}
+/* the Clock functions of one array, or of counters and resolutions */
+#define NO_CLOCK_DECIMAL(fn, ctype)                                                                                  \
+    fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, ctype values[]) {                       \
+        INSTANCE(c);                                                                                                 \
+        SWREG_UNUSED(vr, nvr, values);                                                                               \
+        return NO_CLOCKS(in, #fn);                                                                                   \
+    }
+#define NO_CLOCK_FRACTION(fn, ctype)                                                                                 \
+    fmi3Status fn(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, ctype counters[], ctype resolutions[]) {\
+        INSTANCE(c);                                                                                                 \
+        SWREG_UNUSED(vr, nvr, counters, resolutions);                                                                \
+        return NO_CLOCKS(in, #fn);                                                                                   \
+    }
 
-fmi3Status fmi3GetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
-                                fmi3UInt64 resolutions[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, counters, resolutions);
-    return NO_CLOCKS(in, "fmi3GetShiftFraction");
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                  const fmi3Float64 intervals[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, intervals);
-    return NO_CLOCKS(in, "fmi3SetIntervalDecimal");
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, counters, resolutions);
-    return NO_CLOCKS(in, "fmi3SetIntervalFraction");
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 shifts[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, shifts);
-    return NO_CLOCKS(in, "fmi3SetShiftDecimal");
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
-                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    INSTANCE(c);
-    SWREG_UNUSED(vr, nvr, counters, resolutions);
-    return NO_CLOCKS(in, "fmi3SetShiftFraction");
-}
+NO_CLOCK_DECIMAL(fmi3GetShiftDecimal, fmi3Float64)
+NO_CLOCK_DECIMAL(fmi3SetIntervalDecimal, const fmi3Float64)
+NO_CLOCK_DECIMAL(fmi3SetShiftDecimal, const fmi3Float64)
+NO_CLOCK_FRACTION(fmi3GetShiftFraction, fmi3UInt64)
+NO_CLOCK_FRACTION(fmi3SetIntervalFraction, const fmi3UInt64)
+NO_CLOCK_FRACTION(fmi3SetShiftFraction, const fmi3UInt64)
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
     INSTANCE(c);
