@@ -521,21 +521,18 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference depend
     return NOT_PROVIDED(in, "fmi3GetVariableDependencies (the dependencies are in modelDescription.xml)");
 }
 
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nUnknowns,
-                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
-                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
-    INSTANCE(c);
-    SWREG_UNUSED(unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
-    return NOT_PROVIDED(in, "fmi3GetDirectionalDerivative (providesDirectionalDerivatives = false)");
-}
+/* fmi3GetDirectionalDerivative and fmi3GetAdjointDerivative: one signature, `flag` = false in modelDescription.xml */
+#define NO_DERIVATIVES(fn, flag)                                                                                     \
+    fmi3Status fn(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nUnknowns,                             \
+                  const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,         \
+                  fmi3Float64 sensitivity[], size_t nSensitivity) {                                                  \
+        INSTANCE(c);                                                                                                 \
+        SWREG_UNUSED(unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);                  \
+        return NOT_PROVIDED(in, #fn " (" flag " = false)");                                                          \
+    }
 
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance c, const fmi3ValueReference unknowns[], size_t nUnknowns,
-                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
-                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
-    INSTANCE(c);
-    SWREG_UNUSED(unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity);
-    return NOT_PROVIDED(in, "fmi3GetAdjointDerivative (providesAdjointDerivatives = false)");
-}
+NO_DERIVATIVES(fmi3GetDirectionalDerivative, "providesDirectionalDerivatives")
+NO_DERIVATIVES(fmi3GetAdjointDerivative, "providesAdjointDerivatives")
 
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
     INSTANCE(c);
