@@ -41,10 +41,9 @@ def add_arguments(p, add_state_options):
 
 
 def _bar(done, total):
-    pct = int(100 * done / total)
-    sys.stderr.write(f"\rcampaign [{'#' * (pct // 4):<25}] {pct:3d}% ({done}/{total} runs)"
-                     + ("\n" if done == total else ""))
-    sys.stderr.flush()
+    from cosim.progress import bar_text, draw_line
+
+    draw_line(sys.stderr, bar_text("campaign", done, total, "runs") + ("\n" if done == total else ""))
 
 
 def run(args, out, load):

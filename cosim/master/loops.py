@@ -25,6 +25,8 @@ import numpy as np
 
 from plant_fmu.errors import SimulationError
 
+from cosim.progress import bar_text, draw_line
+
 from .instance import FMI2Instance, FMI3Instance
 
 __all__ = ["LOOPS", "Coupling", "initial_exchange", "Progress", "MAX_EVENT_ITERATIONS"]
@@ -42,7 +44,8 @@ def _fail(call):
 
 
 class Progress:
-    """A plain progress bar on stderr, shown only on a terminal for long runs."""
+    """The co-simulation's progress bar on stderr (:func:`cosim.progress.bar_text`), only on a terminal and for
+    long runs."""
 
     def __init__(self, total, enabled):
         self.total = total
@@ -55,11 +58,9 @@ class Progress:
         pct = int(100 * (k + 1) / self.total)
         if pct != self.last:
             self.last = pct
-            bar = "#" * (pct // 4)
-            sys.stderr.write(f"\rco-simulating [{bar:<25}] {pct:3d}% ({k + 1}/{self.total} samples)")
+            draw_line(sys.stderr, bar_text("co-simulating", k + 1, self.total, "samples"))
             if k + 1 == self.total:
                 sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 def _component(fmu):
