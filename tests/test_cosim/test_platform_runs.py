@@ -51,9 +51,14 @@ def cross_fmus(request, tmp_path_factory, example_spec, example_design):
 
 
 @pytest.fixture(scope="session")
-def wine_prefix(tmp_path_factory):
-    """One wine prefix for the session (creating one takes most of a wine run's time)."""
-    return tmp_path_factory.mktemp("wineprefix")
+def wine_prefix():
+    """The wine prefix: ``$SWREG_WINEPREFIX``, else one kept in the user's cache beside zig's and swreg's
+    binary caches (creating a prefix takes about 160 s on a 2-core machine; reusing one, about 1 s)."""
+    given = os.environ.get("SWREG_WINEPREFIX")
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    prefix = Path(given) if given else cache / "swreg" / "wineprefix"
+    prefix.mkdir(parents=True, exist_ok=True)
+    return prefix
 
 
 def _sigma():
