@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers.fmi import fmi_status, logged
 from cosim import simulate_closed_loop
 from cosim.master import ExactCouplingWarning, cosimulate
 from cosim.master import FMI3Instance as FMU3Instance
@@ -48,18 +49,7 @@ def fmus2(tmp_path_factory, example_spec, example_design):
     return (build_plant_fmu(example_spec, d / "plant.fmu"), build_regulator_fmu(example_design, d / "regulator.fmu"))
 
 
-def _status(call, *args, **kwargs):
-    from fmpy.fmi1 import FMICallException
-
-    try:
-        call(*args, **kwargs)
-    except FMICallException as exc:
-        return exc.status
-    return 0
-
-
-def _logged(inst, status, text):
-    return any(s == status and text in m for s, m in inst.log)
+_status, _logged = fmi_status, logged  # tests/helpers/fmi.py
 
 
 def _open(path, name="x", event_mode=True, parameters=None):

@@ -14,6 +14,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 
+from helpers.fmi import fmi_status, logged
 from cosim import simulate_closed_loop
 from cosim.master import FMUInstance, cosimulate
 from cosim.master import FMI3Instance as FMU3Instance
@@ -31,19 +32,7 @@ def fmus(tmp_path_factory, example_spec, example_design, backend):
     return plant, reg
 
 
-def _status(call, *args):
-    """The FMI status of an fmpy call: 0 (OK), or the status of the FMICallException it raised."""
-    from fmpy.fmi1 import FMICallException
-
-    try:
-        call(*args)
-    except FMICallException as exc:
-        return exc.status
-    return 0
-
-
-def _logged(inst, status, text):
-    return any(s == status and text in m for s, m in inst.log)
+_status, _logged = fmi_status, logged  # tests/helpers/fmi.py
 
 
 def test_model_description(fmus):
