@@ -214,7 +214,8 @@ class JSRLower:
 def jsr_lower(As, depth=None, max_seconds=None, keep=8, exact_As=None, clock=time.perf_counter):
     """Rigorous lower bound: :func:`search_words`, then the best words re-evaluated in interval arithmetic.
 
-    The first word is always re-evaluated; the others while ``RIGOROUS_SECONDS`` allows.
+    The first word is always re-evaluated; the others while ``RIGOROUS_SECONDS`` allows (on ``clock``, the clock
+    of the search's budget too).
     ``exact_As``: the matrices as ``flint.fmpq_mat`` when the caller has them exactly.
     """
     from .proof import exact
@@ -226,7 +227,7 @@ def jsr_lower(As, depth=None, max_seconds=None, keep=8, exact_As=None, clock=tim
         Aq = [exact(np.asarray(A, dtype=float) / D[:, None] * D[None, :]) for A in As]
     else:
         Aq = list(exact_As)
-    t0 = time.perf_counter()
+    t0 = clock()
     best, word, rigorous = 0.0, res.words[0][0] if res.words else (0,), False
     # the float ranking can be wrong in ill-conditioned coordinates: after the best words of the search,
     # every short Lyndon word (by length) is re-evaluated while the budget lasts
@@ -234,7 +235,7 @@ def jsr_lower(As, depth=None, max_seconds=None, keep=8, exact_As=None, clock=tim
     short = (w for k in range(1, res.depth + 1) for w in _lyndon_words(len(As), k) if w not in seen)
     candidates = itertools.chain((w for w, _ in res.words), short)
     for k, w in enumerate(candidates):
-        if k and time.perf_counter() - t0 > RIGOROUS_SECONDS:
+        if k and clock() - t0 > RIGOROUS_SECONDS:
             break
         lo = _radius_lower(Aq, w)
         if lo is None:

@@ -14,7 +14,7 @@ from regulator_fmu import (DecayRateWarning, Design, SynthesisOptions, check_sol
 from regulator_fmu.certificates import (COND_MAX, RATE_MARGIN, check_certificate, check_switched_certificate,
                                         switched_lyapunov_rate)
 from regulator_fmu.closed_loop import closed_loop_matrices
-from regulator_fmu.jsr import _is_lyndon
+from regulator_fmu.jsr import _is_lyndon, search_words
 from regulator_fmu.numerics import balancing as _balance
 
 # a pair stable under arbitrary switching with no common quadratic Lyapunov function
@@ -161,7 +161,7 @@ def test_jsr_search_is_time_bounded(example_spec, example_design):
     readings = []
     for k in range(1, 12):
         ticks = itertools.count()
-        jsr_lower_bound(As, depth=k, max_seconds=1e9, clock=ticks.__next__)
+        search_words(As, depth=k, max_seconds=1e9, clock=ticks.__next__)
         readings.append(next(ticks) - 1)  # the one before the search starts does not count
     expected = max(k for k, n in enumerate(readings, 1) if n <= 200)
     assert 1 < expected < 11
