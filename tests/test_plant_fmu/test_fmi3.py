@@ -49,7 +49,6 @@ def fmus2(tmp_path_factory, example_spec, example_design):
     return (build_plant_fmu(example_spec, d / "plant.fmu"), build_regulator_fmu(example_design, d / "regulator.fmu"))
 
 
-_status, _logged = fmi_status, logged  # tests/helpers/fmi.py
 
 
 def _open(path, name="x", event_mode=True, parameters=None):
@@ -203,25 +202,25 @@ def test_fault_wrong_state_and_not_settable_are_error(fmus3):
     inst = _open(fmus3[0])
     try:
         f = inst.fmu
-        assert _status(f.doStep, 0.0, 0.1) == 3  # in Event Mode
-        assert _logged(inst, "ERROR", "fmi3DoStep is not allowed in the state Event Mode (call fmi3EnterStepMode")
-        assert _status(f.setFloat64, inst.refs(["x0[1]"]), [3.0]) == 3
-        assert _logged(inst, "ERROR", "x0[1] is a fixed parameter")
-        assert _status(f.setFloat64, inst.refs(["e[1]"]), [3.0]) == 3
-        assert _logged(inst, "ERROR", "e[1] is an output and cannot be set")
-        assert _status(f.setFloat64, [inst.vr["time"]], [3.0]) == 3
-        assert _status(f.getFloat64, [999]) == 3
-        assert _status(f.enterEventMode) == 3  # already in Event Mode
+        assert fmi_status(f.doStep, 0.0, 0.1) == 3  # in Event Mode
+        assert logged(inst, "ERROR", "fmi3DoStep is not allowed in the state Event Mode (call fmi3EnterStepMode")
+        assert fmi_status(f.setFloat64, inst.refs(["x0[1]"]), [3.0]) == 3
+        assert logged(inst, "ERROR", "x0[1] is a fixed parameter")
+        assert fmi_status(f.setFloat64, inst.refs(["e[1]"]), [3.0]) == 3
+        assert logged(inst, "ERROR", "e[1] is an output and cannot be set")
+        assert fmi_status(f.setFloat64, [inst.vr["time"]], [3.0]) == 3
+        assert fmi_status(f.getFloat64, [999]) == 3
+        assert fmi_status(f.enterEventMode) == 3  # already in Event Mode
         f.enterStepMode()
-        assert _status(f.updateDiscreteStates) == 3  # only in Event Mode
+        assert fmi_status(f.updateDiscreteStates) == 3  # only in Event Mode
         f.doStep(0.0, 0.1)  # the instance is still usable
         assert f.getFloat64([inst.vr["time"]]) == [pytest.approx(0.1)]
     finally:
         inst.close()
     inst = _open(fmus3[0], event_mode=False)
     try:
-        assert _status(inst.fmu.enterEventMode) == 3
-        assert _logged(inst, "ERROR", "eventModeUsed = false")
+        assert fmi_status(inst.fmu.enterEventMode) == 3
+        assert logged(inst, "ERROR", "eventModeUsed = false")
     finally:
         inst.close()
 
@@ -231,14 +230,14 @@ def test_fault_bad_parameters_and_step_past_stop_time(fmus3):
     try:
         f = inst.fmu
         f.enterInitializationMode(startTime=0.0, stopTime=0.25)
-        assert _status(f.setFloat64, inst.refs(["xr0[3]"]), [float("inf")]) == 3
-        assert _logged(inst, "ERROR", "initial states must be finite")
-        assert _status(f.setInt32, inst.refs(["sigma_when_unset"]), [5]) == 3
-        assert _logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
+        assert fmi_status(f.setFloat64, inst.refs(["xr0[3]"]), [float("inf")]) == 3
+        assert logged(inst, "ERROR", "initial states must be finite")
+        assert fmi_status(f.setInt32, inst.refs(["sigma_when_unset"]), [5]) == 3
+        assert logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
         f.exitInitializationMode()
         f.doStep(0.0, 0.2)
-        assert _status(f.doStep, 0.2, 0.1) == 3
-        assert _logged(inst, "ERROR", "goes past the stop time")
+        assert fmi_status(f.doStep, 0.2, 0.1) == 3
+        assert logged(inst, "ERROR", "goes past the stop time")
         f.reset()  # FMI 3.0: after fmi3Error the instance can be reset
         f.enterInitializationMode(startTime=0.0)
         f.exitInitializationMode()
@@ -272,13 +271,13 @@ def test_logging_off_means_no_log_calls(fmus3):
     try:
         f.enterInitializationMode()
         f.exitInitializationMode()
-        assert _status(f.doStep, 0.0, 0.15) == 3
+        assert fmi_status(f.doStep, 0.0, 0.15) == 3
         assert log == []  # FMI 3.0: with loggingOn = false the FMU must not call logMessage
         f.setDebugLogging(True, ["logStatusWarning"])
-        assert _status(f.doStep, 0.0, 0.15) == 3
+        assert fmi_status(f.doStep, 0.0, 0.15) == 3
         assert log == []  # the category of the refusal (logStatusError) is still off
         f.setDebugLogging(True, ["logStatusError"])
-        assert _status(f.doStep, 0.0, 0.15) == 3
+        assert fmi_status(f.doStep, 0.0, 0.15) == 3
         assert len(log) == 1 and log[0][2] == b"logStatusError"
     finally:
         f.terminate()
@@ -502,8 +501,8 @@ def test_event_mode_state_cannot_go_to_a_step_mode_only_instance(fmus3):
     a, b = _open(fmus3[1], "a"), _open(fmus3[1], "b", event_mode=False)
     try:
         state = a.fmu.getFMUState()  # taken in Event Mode
-        assert _status(b.fmu.setFMUState, state) == 3
-        assert _logged(b, "ERROR", "eventModeUsed = false")
+        assert fmi_status(b.fmu.setFMUState, state) == 3
+        assert logged(b, "ERROR", "eventModeUsed = false")
         a.fmu.freeFMUState(state)
     finally:
         a.close()

@@ -32,7 +32,6 @@ def fmus(tmp_path_factory, example_spec, example_design, backend):
     return plant, reg
 
 
-_status, _logged = fmi_status, logged  # tests/helpers/fmi.py
 
 
 def test_model_description(fmus):
@@ -129,10 +128,10 @@ class Driver:
         self._set_real, self._get_real = (f.setFloat64, f.getFloat64) if self.v3 else (f.setReal, f.getReal)
 
     def set_int(self, names, values):
-        return _status(self._set_int, self.inst.refs(names), values)
+        return fmi_status(self._set_int, self.inst.refs(names), values)
 
     def set_real(self, names, values):
-        return _status(self._set_real, self.inst.refs(names), values)
+        return fmi_status(self._set_real, self.inst.refs(names), values)
 
     def get_int(self, names):
         return self._get_int(self.inst.refs(names))
@@ -141,7 +140,7 @@ class Driver:
         return self._get_real(self.inst.refs(names))
 
     def step(self, t, h):
-        return _status(self.fmu.doStep, t, h)
+        return fmi_status(self.fmu.doStep, t, h)
 
     def raw_step(self, t, h):
         """The status of one doStep, whatever it is (fmpy raises only above Warning)."""
@@ -161,7 +160,7 @@ class Driver:
         return self.fmu.getFMUState() if self.v3 else self.fmu.getFMUstate()
 
     def set_state(self, state):
-        return _status(self.fmu.setFMUState if self.v3 else self.fmu.setFMUstate, state)
+        return fmi_status(self.fmu.setFMUState if self.v3 else self.fmu.setFMUstate, state)
 
     def free_state(self, state):
         (self.fmu.freeFMUState if self.v3 else self.fmu.freeFMUstate)(state)
@@ -186,7 +185,7 @@ class Driver:
         self.fmu.exitInitializationMode()
 
     def logged(self, status, text):
-        return _logged(self.inst, status, text)
+        return logged(self.inst, status, text)
 
     def close(self):
         self.inst.close()
@@ -617,14 +616,14 @@ def test_fault_step_before_initialization_and_after_terminate(fmus, which, backe
     inst = FMUInstance(fmus[which], "early").open()
     try:
         inst.fmu.setupExperiment(startTime=0.0)
-        assert _status(inst.fmu.doStep, 0.0, 0.1) >= 2
+        assert fmi_status(inst.fmu.doStep, 0.0, 0.1) >= 2
         assert any(s in ("ERROR", "DISCARD") and "fmi2ExitInitializationMode" in m for s, m in inst.log)
         inst.fmu.enterInitializationMode()
         inst.fmu.exitInitializationMode()
         inst.fmu.doStep(0.0, 0.1)
         inst.fmu.terminate()
         inst.log.clear()
-        assert _status(inst.fmu.doStep, 0.1, 0.1) in ((3,) if backend == "native" else (2, 3))
+        assert fmi_status(inst.fmu.doStep, 0.1, 0.1) in ((3,) if backend == "native" else (2, 3))
         assert any(s in ("ERROR", "DISCARD") and "fmi2Terminate" in m for s, m in inst.log)
     finally:
         inst.close()
@@ -635,8 +634,8 @@ def test_fault_set_of_a_variable_that_is_not_settable(fmus, which, var, backend)
     inst = _initialized(fmus[which])
     try:
         before = inst.fmu.getReal(inst.refs([var]))
-        assert _status(inst.fmu.setReal, inst.refs([var]), [0.5]) == REFUSED_SET[backend]
-        assert _logged(inst, "ERROR", f"{var} is ")
+        assert fmi_status(inst.fmu.setReal, inst.refs([var]), [0.5]) == REFUSED_SET[backend]
+        assert logged(inst, "ERROR", f"{var} is ")
         assert inst.fmu.getReal(inst.refs([var])) == before
         inst.fmu.doStep(0.0, 0.1)
     finally:
@@ -650,8 +649,8 @@ def test_fault_non_finite_initial_state(fmus, which, var, bad, backend):
     try:
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
-        assert _status(inst.fmu.setReal, inst.refs([var]), [bad]) == REFUSED_SET[backend]
-        assert _logged(inst, "ERROR", "initial states must be finite")
+        assert fmi_status(inst.fmu.setReal, inst.refs([var]), [bad]) == REFUSED_SET[backend]
+        assert logged(inst, "ERROR", "initial states must be finite")
         inst.fmu.exitInitializationMode()
         assert np.isfinite(inst.fmu.getReal(inst.refs([var]))[0])
         inst.fmu.doStep(0.0, 0.1)
@@ -666,8 +665,8 @@ def test_fault_sigma_when_unset_out_of_range(fmus, which, backend):
         inst.fmu.setupExperiment(startTime=0.0)
         inst.fmu.enterInitializationMode()
         ref = inst.refs(["sigma_when_unset"])
-        assert _status(inst.fmu.setInteger, ref, [5]) == REFUSED_SET[backend]
-        assert _logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
+        assert fmi_status(inst.fmu.setInteger, ref, [5]) == REFUSED_SET[backend]
+        assert logged(inst, "ERROR", "sigma_when_unset = 5 is outside 0..2")
         inst.fmu.setInteger(ref, [2])
         inst.fmu.exitInitializationMode()
         inst.fmu.setInteger(inst.refs(["sigma"]), [0])
@@ -680,8 +679,8 @@ def test_fault_parameter_set_after_initialization(fmus, backend):
     inst = _initialized(fmus[0])
     try:
         before = inst.fmu.getReal(inst.refs(["x0[1]"]))
-        assert _status(inst.fmu.setReal, inst.refs(["x0[1]"]), [3.0]) == REFUSED_SET[backend]
-        assert _logged(inst, "ERROR", "fixed parameter")
+        assert fmi_status(inst.fmu.setReal, inst.refs(["x0[1]"]), [3.0]) == REFUSED_SET[backend]
+        assert logged(inst, "ERROR", "fixed parameter")
         assert inst.fmu.getReal(inst.refs(["x0[1]"])) == before
     finally:
         inst.close()
