@@ -2,6 +2,8 @@
 
 import sys
 
+from cosim.progress import bar_text, draw_line
+
 __all__ = ["HELP", "EXAMPLES", "add_arguments", "run"]
 
 HELP = "robustness campaign: many random switching scenarios, batched (Dask optional)"
@@ -41,8 +43,6 @@ def add_arguments(p, add_state_options):
 
 
 def _bar(done, total):
-    from cosim.progress import bar_text, draw_line
-
     draw_line(sys.stderr, bar_text("campaign", done, total, "runs") + ("\n" if done == total else ""))
 
 
