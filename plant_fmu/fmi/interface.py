@@ -21,7 +21,12 @@ from dataclasses import dataclass, field
 from ..errors import FMUError
 
 __all__ = ["Variable", "Interface", "InterfaceBuilder", "indexed", "groups_of", "PLANT_ROLE", "REGULATOR_ROLE",
-           "SWITCHING_ROLE", "Role"]
+           "SWITCHING_ROLE", "Role", "STEPS_BETWEEN_SAMPLES"]
+
+#: The fixed parameter, last in every swreg FMU, that lets a step end between two sample instants (0: no, the
+#: default; 1: yes).  ``system.ssp`` sets it to 1, so that importers which ignore its step size (OMSimulator's
+#: Python API runs at 1 ms) still reproduce the sampled loop.
+STEPS_BETWEEN_SAMPLES = "steps_between_samples"
 
 
 def indexed(prefix, count):
@@ -179,10 +184,28 @@ class InterfaceBuilder:
                                       "zero (e.g. fmpy's SSP engine); 0 (default): a sigma of 0 is an error")
 
     def build(self, default_experiment):
+        """Freeze the declared variables, then the step policy every swreg FMU has, into an :class:`Interface`.
+
+        Every FMU ends with the fixed parameter ``steps_between_samples``
+        (Integer, 0 or 1; see :data:`STEPS_BETWEEN_SAMPLES`): 0 (default), a step
+        must end on the sample grid ``t0 + k Ts``, else it is refused with an
+        error; 1, a step may end between two samples.  The native core and the
+        pythonfmu slaves read it by this name.
+        """
+        if all(v.name != STEPS_BETWEEN_SAMPLES for v in self._vars):
+            self._add_step_policy()
         return Interface(kind=self.kind, model_name=self.model_name, description=self.description,
                          variables=tuple(self._vars), outputs=dict(self.outputs),
                          initial_unknowns=dict(self.initial_unknowns),
                          default_experiment=tuple(float(t) for t in default_experiment))
+
+    def _add_step_policy(self):
+        self.add(STEPS_BETWEEN_SAMPLES, type="Integer", causality="parameter", variability="fixed",
+                 initial="exact", start=0, limits=(0, 1),
+                 description="1: a step may end between sample instants (the FMU advances at every sample instant "
+                             "the step reaches, with the inputs it had at the step's start, and holds its outputs in "
+                             "between); 0 (default): a step must end on the sample grid t0 + k*Ts, else it is "
+                             "refused with an error")
 
 
 def groups_of(names):

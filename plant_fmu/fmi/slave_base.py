@@ -12,7 +12,7 @@ raises: every fault is logged through the FMU logger and answered as the
 native FMUs answer it where pythonfmu lets a slave choose.  The steps follow
 the native rules (samples counted from ``currentCommunicationPoint + h``
 rounded to the sample grid, a sliver that ends on the current sample is an OK
-no-op, at most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of
+no-op, a step may end between samples with ``steps_between_samples = 1``, at most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of
 k >= 2 samples logs its note once), but pythonfmu gives a slave only OK or
 ``fmi2Discard`` for a step, and OK for a get or a set: a refused step is
 ``fmi2Discard`` (logged as an error), a refused *set* is logged as an error and
@@ -34,6 +34,9 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Initial, Fmi2Slave, 
 from pythonfmu.enums import Fmi2Status
 
 DATA_FILE = "swreg_data.json"
+#: the step-policy parameter every swreg FMU ends with (plant_fmu.fmi.interface.STEPS_BETWEEN_SAMPLES; this
+#: module is copied into the FMU and imports nothing of swreg)
+STEPS_BETWEEN_SAMPLES = "steps_between_samples"
 #: the bound of one step's work, in samples (as the native FMUs')
 MAX_STEP_SAMPLES = 10 ** 7
 #: relative tolerance of "on the sample grid", in samples
@@ -66,6 +69,7 @@ class SwregSlave(Fmi2Slave):
                                        var["causality"] == "input") for t in ("Real", "Integer")}
         self.vr_sigma = self.slot["sigma"].start
         self.vr_unset = self.slot["sigma_when_unset"].start if "sigma_when_unset" in self.slot else -1
+        self.vr_between = self.slot[STEPS_BETWEEN_SAMPLES].start
         self.samples = 0
         self.t0 = 0.0
         self.warned_multi_sample = False
@@ -164,7 +168,8 @@ class SwregSlave(Fmi2Slave):
                         self._refuse_set(f"{var['name']} is a fixed parameter; it can be set only before "
                                          "fmi2ExitInitializationMode")
                         continue
-                    msg = self.check_parameter(vr, value)
+                    msg = (self._check_step_policy(value) if vr == self.vr_between else
+                           self.check_parameter(vr, value))
                     if msg is not None:
                         self._refuse_set(msg)
                         continue
@@ -234,7 +239,7 @@ class SwregSlave(Fmi2Slave):
             if msg is not None:
                 self.log(msg, Fmi2Status.error)
                 return False
-            if steps == 0:  # a sliver that ends on the current sample: nothing to compute
+            if steps == 0:  # a sliver, or a step short of the next sample: nothing to compute
                 return True
             msg = self.step(steps)
             if msg is not None:
@@ -250,22 +255,37 @@ class SwregSlave(Fmi2Slave):
             self.log(f"internal error in doStep: {exc!r}; step refused", Fmi2Status.error)
             return False
 
+    @staticmethod
+    def _check_step_policy(value):
+        if value in (0, 1):
+            return None
+        return (f"{STEPS_BETWEEN_SAMPLES} = {value} is neither 0 (steps end on the sample grid) nor 1 (steps may end "
+                "between samples)")
+
     def _samples_of(self, t, h):
-        """``(steps, None)``: the samples from the FMU's time to ``t + h`` on the grid; else ``(0, message)``."""
+        """``(steps, None)``: the samples from the FMU's time to ``t + h``; else ``(0, message)``.
+
+        As the native core: with ``steps_between_samples = 0`` the step starts on
+        the FMU's sample and ``t + h`` is rounded to the grid; with 1 it may start
+        and end inside sample intervals, and the samples are the grid points in
+        ``(t, t + h]`` (within rounding).
+        """
         if not (math.isfinite(h) and h > 0 and math.isfinite(t)):
             return 0, f"step size {h:g} s from t = {t:g} s is not a positive finite time; step refused"
         start, end = (t - self.t0) / self.Ts, (t + h - self.t0) / self.Ts
         tol = GRID_TOL * max(1.0, abs(end))
-        if not abs(start - self.samples) <= tol:
+        between = self.v[self.vr_between] != 0
+        if not (math.floor(start + tol) == self.samples if between else abs(start - self.samples) <= tol):
             return 0, (f"the step starts at t = {t!r} s, but the FMU is at t = {self.t0 + self.samples * self.Ts!r} s "
-                       f"(sample {self.samples}); step refused")
+                       f"(sample {self.samples}{', up to the next sample' if between else ''}); step refused")
         if not end - self.samples < MAX_STEP_SAMPLES + 0.5:
             return 0, (f"step size {h:g} s is {end - self.samples:g} samples of Ts = {self.Ts:g} s, more than the "
                        f"{MAX_STEP_SAMPLES} samples one step may advance; step refused (step in shorter pieces)")
-        k_end = math.floor(end + 0.5)
-        if not abs(end - k_end) <= tol:
+        k_end = math.floor(end + tol) if between else math.floor(end + 0.5)
+        if not between and not abs(end - k_end) <= tol:
             return 0, (f"step size {h:g} s from t = {t:g} s is not a positive multiple of the sampling time "
-                       f"Ts = {self.Ts:g} s (it does not end on the sample grid); step refused")
+                       f"Ts = {self.Ts:g} s (it does not end on the sample grid); step refused (a step may end "
+                       f"between samples only with the parameter {STEPS_BETWEEN_SAMPLES} = 1)")
         return max(0, k_end - self.samples), None
 
     def _get_fmu_state(self):

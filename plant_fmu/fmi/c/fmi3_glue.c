@@ -16,7 +16,10 @@
  *     published by fmi3UpdateDiscreteStates in Event Mode (FMI 3.0.2, variability = discrete: "If Event
  *     Mode is used, the value of the variable may only change in Event Mode");
  *   - fmi3DoStep of h advances the samples from the FMU's time to t + h rounded to the sample grid, with
- *     the inputs held (as in FMI 2.0); it never returns early.
+ *     the inputs held (as in FMI 2.0); it never returns early.  With the parameter steps_between_samples = 1
+ *     a step may end between samples: it advances the samples of the grid points in (t, t + h], and a
+ *     discrete output that changed is still published in the next Event Mode (eventHandlingNeeded = true
+ *     at the step's end, up to one step after its sample instant).
  *
  * Faults never crash the host.  Each is logged through logMessage (when logging is on, as FMI 3.0
  * requires) and answered as the FMI 2.0 adapter answers it: fmi3Warning for outputs read with no mode in
@@ -495,7 +498,10 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
     int published;
     fmi3Status status = (fmi3Status)swreg_do_step(&in->core, "fmi3DoStep", currentCommunicationPoint,
                                                   communicationStepSize, &published);
-    if (lastSuccessfulTime) *lastSuccessfulTime = swreg_time(&in->core);
+    if (lastSuccessfulTime)
+        *lastSuccessfulTime = status <= fmi3Warning && in->core.d.st.v[VR_steps_between_samples] != 0.0
+                                  ? currentCommunicationPoint + communicationStepSize
+                                  : swreg_time(&in->core);
     if (eventHandlingNeeded && status <= fmi3Warning) *eventHandlingNeeded = published ? fmi3False : fmi3True;
     return status;
 }

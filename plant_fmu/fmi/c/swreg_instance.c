@@ -124,6 +124,12 @@ static int set_refusal(const SwregCore *c, int k, double value, int initialized,
         snprintf(msg, len, "%s is a fixed parameter; it can be set only before %s", var->name, exit_init);
         return 1;
     }
+    if (k == VR_steps_between_samples) { /* the core's own parameter: the step policy */
+        if (value == 0.0 || value == 1.0) return 0;
+        snprintf(msg, len, "steps_between_samples = %.17g is neither 0 (steps end on the sample grid) nor 1 (steps "
+                 "may end between samples)", value);
+        return 1;
+    }
     if (var->causality == SWREG_PARAMETER ? model_check_parameter(&c->d.st, k, value, msg, len)
                                           : model_check_input(&c->d.st, k, value, msg, len))
         return 1;
@@ -164,21 +170,24 @@ static int state_is_finite(const ModelState *st) {
     return 1;
 }
 
-/* The samples of a step from t over h: the end t + h rounded to the sample grid, counted against the FMU's own
-   counter; 0 when all is well, else 1 with the message in c->msg. */
+/* The samples of a step from t over h, counted against the FMU's own counter; 0 when all is well, else 1 with
+   the message in c->msg.  With steps_between_samples = 0 the step must start on the FMU's sample and end on the
+   sample grid (t + h rounded to it, so that a sliver is a no-op); with 1 it may start and end anywhere in the
+   sample intervals, and the samples are those of the grid points in (t, t + h] (again within rounding). */
 static int step_samples(SwregCore *c, double t, double h, long long *steps) {
     double now = (double)c->d.st.samples;
     double start = (t - c->d.t0) / SWREG_TS, end = (t + h - c->d.t0) / SWREG_TS;
     double tol = SWREG_GRID_TOL * (fabs(end) > 1.0 ? fabs(end) : 1.0);
+    int between = c->d.st.v[VR_steps_between_samples] != 0.0;
     *steps = 0;
     if (!(isfinite(h) && h > 0 && isfinite(t))) {
         snprintf(c->msg, sizeof c->msg, "step size %g s from t = %g s is not a positive finite time; step refused",
                  h, t);
         return 1;
     }
-    if (!(fabs(start - now) <= tol)) {
-        snprintf(c->msg, sizeof c->msg, "the step starts at t = %.17g s, but the FMU is at t = %.17g s (sample %lld); "
-                 "step refused", t, swreg_time(c), c->d.st.samples);
+    if (between ? !(floor(start + tol) == now) : !(fabs(start - now) <= tol)) {
+        snprintf(c->msg, sizeof c->msg, "the step starts at t = %.17g s, but the FMU is at t = %.17g s (sample %lld%s); "
+                 "step refused", t, swreg_time(c), c->d.st.samples, between ? ", up to the next sample" : "");
         return 1;
     }
     if (!(end - now < (double)SWREG_MAX_STEP_SAMPLES + 0.5)) {
@@ -187,17 +196,19 @@ static int step_samples(SwregCore *c, double t, double h, long long *steps) {
                  SWREG_MAX_STEP_SAMPLES);
         return 1;
     }
-    double k_end = floor(end + 0.5);
-    if (!(fabs(end - k_end) <= tol)) {
+    double k_end = between ? floor(end + tol) : floor(end + 0.5);
+    if (!between && !(fabs(end - k_end) <= tol)) {
         snprintf(c->msg, sizeof c->msg, "step size %g s from t = %g s is not a positive multiple of the sampling time "
-                 "Ts = %g s (it does not end on the sample grid); step refused", h, t, SWREG_TS);
+                 "Ts = %g s (it does not end on the sample grid); step refused (a step may end between samples only "
+                 "with the parameter steps_between_samples = 1)", h, t, SWREG_TS);
         return 1;
     }
     if (c->d.stop_defined) {
         double slack = SWREG_GRID_TOL * (fabs(c->d.stop) > 1.0 ? fabs(c->d.stop) : 1.0);
-        if (c->d.t0 + k_end * SWREG_TS > c->d.stop + slack) {
-            snprintf(c->msg, sizeof c->msg, "the step to t = %g s goes past the stop time %g s; step refused",
-                     c->d.t0 + k_end * SWREG_TS, c->d.stop);
+        double to = between ? t + h : c->d.t0 + k_end * SWREG_TS;
+        if (to > c->d.stop + slack) {
+            snprintf(c->msg, sizeof c->msg, "the step to t = %g s goes past the stop time %g s; step refused", to,
+                     c->d.stop);
             return 1;
         }
     }
@@ -214,7 +225,7 @@ SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int 
     long long steps;
     *published = !c->d.pending;
     if (step_samples(c, t, h, &steps)) return swreg_log(c, SWREG_ERROR, "%s: %s", fn, c->msg);
-    if (steps == 0) return SWREG_OK; /* a sliver that ends on the current sample: nothing to compute */
+    if (steps == 0) return SWREG_OK; /* a sliver, or a step short of the next sample: nothing to compute */
     if (c->hold_discrete && !c->d.pending) {
         refresh(c);
         for (int k = 0; k < N_VARS; k++)
