@@ -9,6 +9,16 @@ the Open Simulation Platform annotation that libcosim reads, and the system
 carries it in the OpenModelica annotation that OMSimulator's SSP import reads
 (a weakly coupled system with the fixed-step master ``oms-ma``).  Both are
 vendor annotations, so the document stays valid SSP 1.0.
+
+Every component also gets ``steps_between_samples = 1``: the FMUs then accept
+a master step that ends between two samples (they advance at each sample
+instant a step reaches and hold their outputs in between), so an importer that
+ignores the step size of the SSD still runs the sampled loop exactly, only with
+more steps.  OMSimulator v3.0.0's Python API is one: it steps a weakly coupled
+system at its 1 ms default.  At the SSD's own step ``Ts`` the parameter changes
+nothing; a step of several samples still makes the regulator warn.  The FMUs on
+their own keep ``steps_between_samples = 0``: a step off the sample grid is an
+error there, so a misconfigured importer stops at once.
 """
 
 import zipfile
@@ -17,7 +27,7 @@ from xml.etree import ElementTree as ET
 
 from plant_fmu.errors import FMUError
 from plant_fmu.files import atomic_write, check_target
-from plant_fmu.fmi.interface import groups_of
+from plant_fmu.fmi.interface import STEPS_BETWEEN_SAMPLES, groups_of
 
 __all__ = ["write_ssp", "SSD_NS", "fmpy_parameter_set"]
 
@@ -47,11 +57,14 @@ def _component(parent, name, source, connectors, parameters):
         bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
         binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
         values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0", "name": f"{name}_initial_state"})
+        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0", "name": f"{name}_parameters"})
         params = ET.SubElement(pset, _q("ssv", "Parameters"))
         for pname, value in parameters:
             p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": pname})
-            ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
+            if isinstance(value, int):
+                ET.SubElement(p, _q("ssv", "Integer"), {"value": str(value)})
+            else:
+                ET.SubElement(p, _q("ssv", "Real"), {"value": repr(float(value))})
     return comp
 
 
@@ -140,10 +153,12 @@ def write_ssp(dest, plant_fmu, regulator_fmu, switching_fmu, x0, xg0, xr0, stop_
     connectors = {comp: _connectors(path) for comp, path in fmus.items()}
     values = {"x0": list(x0), "xg0": list(xg0), "xr0": list(xr0)}
     parameters = {}
-    for comp in ("plant", "regulator"):
+    for comp in ("switching", "plant", "regulator"):
         groups = groups_of(n for n, _, _ in connectors[comp])
-        parameters[comp] = [(var, v) for g in ("x0", "xg0", "xr0") if g in groups
+        parameters[comp] = [(var, float(v)) for g in ("x0", "xg0", "xr0") if g in groups
                             for var, v in zip(groups[g], values[g], strict=True)]
+        if STEPS_BETWEEN_SAMPLES in groups:
+            parameters[comp].append((STEPS_BETWEEN_SAMPLES, 1))
     root = system_structure(connectors, parameters, stop_time, step)
     ET.indent(root)
     ssd = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
