@@ -102,18 +102,24 @@ def _read_oms_csv(path):
 
 
 def _check_reproduces(path, results_csv, Ts):
-    """OMSimulator's rows at t_k (the last one at each t_k: after its connections moved values) equal results.csv."""
+    """OMSimulator's rows equal results.csv: at each sample time t_k (its last row there, after the connections
+    moved values) and, when it steps between samples, at every communication point in between (the values of
+    sample k held up to t_{k+1})."""
     ref = np.genfromtxt(results_csv, delimiter=",", names=True, deletechars="")
     names, rows = _read_oms_csv(path)
     K = len(ref)
     assert rows[-1, 0] == pytest.approx(K * Ts, abs=1e-9), f"the run stopped at t = {rows[-1, 0]}"
-    k = np.rint(rows[:, 0] / Ts).astype(int)
-    assert np.abs(rows[:, 0] - k * Ts).max() < 1e-9, "OMSimulator reported times off the sample grid"
-    last = {kk: i for i, kk in enumerate(k)}  # the last row of every sample time
-    idx = [last[kk] for kk in range(K)]
+    on_grid = np.abs(rows[:, 0] / Ts - np.rint(rows[:, 0] / Ts)) < 1e-9
+    assert set(np.rint(rows[on_grid, 0] / Ts).astype(int)) >= set(range(K + 1)), "a sample time has no row"
+    k = np.floor(rows[:, 0] / Ts + 1e-9).astype(int)
+    last = {}
+    for i, t in enumerate(rows[:, 0]):  # the last row of every communication point
+        last[t] = i
+    idx = np.array([i for i in last.values() if k[i] < K])
+    assert len(set(k[idx])) == K
     for ours, theirs in COLUMNS.items():
         col = next(i for i, n in enumerate(names) if n.endswith("." + theirs))
-        np.testing.assert_allclose(rows[idx, col], ref[ours], rtol=0, atol=TOL, err_msg=ours)
+        np.testing.assert_allclose(rows[idx, col], ref[ours][k[idx]], rtol=0, atol=TOL, err_msg=ours)
 
 
 def _problem_lines(log, fmi_version):
@@ -146,10 +152,6 @@ def test_cli_as_shipped(omsimulator, case, tmp_path):
     assert _problem_lines(log, case["fmi_version"]) == [], log
 
 
-@pytest.mark.xfail(strict=True, reason="OMSimulator v3.0.0.post111's Python API takes no step size from an SSD for "
-                                       "co-simulation FMUs: with no solver assigned it runs the weakly coupled root "
-                                       "at its flag default 1e-3 s, and assigning one makes the root strongly coupled "
-                                       "(model exchange only); fixed upstream after this build (OMSimulator #1591)")
 def test_api_as_shipped(omsimulator, case, tmp_path):
     """SSP(...).instantiate(), setStopTime(10), initialize(), simulate(), no setFixedStepSize."""
     rc, log = _run_api(omsimulator, case["ssp"], tmp_path / "r.csv")

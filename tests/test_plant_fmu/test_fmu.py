@@ -116,16 +116,19 @@ def kind(request, tmp_path_factory, example_spec, example_design):
 class Driver:
     """One initialized instance of an FMU of any flavour, with the verbs the tests need (statuses, not raises)."""
 
-    def __init__(self, kind, path, name="x", event_mode=False, parameters=None):
+    def __init__(self, kind, path, name="x", event_mode=False, parameters=None, integers=None):
         self.kind, self.v3 = kind, kind.version == 3
         self.event_mode = self.v3 and event_mode
         if self.v3:
-            self.inst = FMU3Instance(Path(path), name).open(event_mode=event_mode).initialize(0.0, parameters)
+            self.inst = FMU3Instance(Path(path), name).open(event_mode=event_mode)
         else:
-            self.inst = FMUInstance(path, name).open().initialize(0.0, parameters)
+            self.inst = FMUInstance(path, name).open()
         f = self.fmu = self.inst.fmu
         self._set_int, self._get_int = (f.setInt32, f.getInt32) if self.v3 else (f.setInteger, f.getInteger)
         self._set_real, self._get_real = (f.setFloat64, f.getFloat64) if self.v3 else (f.setReal, f.getReal)
+        self.inst.enter_initialization(0.0, parameters)
+        self.init_status = self.set_int(list(integers), list(integers.values())) if integers else 0
+        self.inst.exit_initialization()
 
     def set_int(self, names, values):
         return fmi_status(self._set_int, self.inst.refs(names), values)
@@ -303,6 +306,72 @@ def test_a_sliver_that_ends_on_the_grid_is_an_ok_no_op(kind, drive, which, examp
     assert a.step(10.0, 0.1) == 0 and b.step(10.0, 0.1) == 0  # and the master ends on the grid
     assert got + [a.get_real([out])] == want + [b.get_real([out])]
     assert not [m for s, m in a.inst.log if s != "OK"]
+
+
+def _loop_at(drivers, h, n_steps):
+    """A Jacobi master at a fixed step ``h`` (``t = n h``) over switching, plant and regulator: at each communication
+    point sigma, then e, then u move; returns ``[(t, e, u)]`` after each exchange."""
+    sw, p, r = drivers
+    rows = []
+    for n in range(n_steps + 1):
+        t = n * h
+        sigma = sw.get_int(["sigma"])
+        assert p.set_int(["sigma"], sigma) == 0 and r.set_int(["sigma"], sigma) == 0
+        e = p.get_real(["e[1]", "e[2]"])
+        assert r.set_real(["e[1]", "e[2]"], e) == 0
+        u = r.get_real(["u[1]", "u[2]", "u[3]"])
+        assert p.set_real(["u[1]", "u[2]", "u[3]"], u) == 0
+        rows.append((t, e, u))
+        if n < n_steps:
+            assert [d.step(t, h) for d in drivers] == [0, 0, 0], t
+    return rows
+
+
+@pytest.mark.parametrize("h", [0.01, 0.03, 0.1])
+def test_steps_between_samples_run_the_sampled_loop_exactly(kind, drive, example_spec, example_design, h):
+    """With steps_between_samples = 1 (what system.ssp sets) a master stepping at 0.01 s or 0.03 s, which never
+    or rarely lands on the grid, runs the loop of the numpy simulation: at every communication point the outputs
+    are those of the last sample instant at or before it, to 1e-12, and no line is logged."""
+    drivers = [drive(w, name=f"w{w}", integers={"steps_between_samples": 1}) for w in (2, 0, 1)]
+    assert [d.init_status for d in drivers] == [0, 0, 0]
+    n_steps = int(round(9.9 / h))
+    rows = _loop_at(drivers, h, n_steps)
+    ref = simulate_closed_loop(example_spec, example_design)
+    for t, e, u in rows:
+        k = int(np.floor(t / 0.1 + 1e-9))
+        np.testing.assert_allclose(e, ref.e[k], rtol=0, atol=1e-12, err_msg=f"e at t = {t}")
+        np.testing.assert_allclose(u, ref.u[k], rtol=0, atol=1e-12, err_msg=f"u at t = {t}")
+    assert int(np.floor(rows[-1][0] / 0.1 + 1e-9)) == 99
+    assert not [m for d in drivers for s, m in d.inst.log if s != "OK"]
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_steps_between_samples_default_refuses_and_bad_values_are_refused(kind, drive, which):
+    """The FMUs on their own keep 0: a step off the grid is refused, with the message naming the parameter; a value
+    other than 0 or 1 is refused at the set with a log line (pythonfmu: logged, the value ignored)."""
+    d = drive(which)
+    assert d.get_int(["steps_between_samples"]) == [0]
+    assert d.step(0.0, 0.05) == kind.refused_step
+    assert d.logged("ERROR", "only with the parameter steps_between_samples = 1")
+    bad = drive(which, name="bad", integers={"steps_between_samples": 2})
+    assert bad.init_status == kind.refused_set
+    assert bad.logged("ERROR", "steps_between_samples = 2 is neither 0")
+    assert bad.get_int(["steps_between_samples"]) == [0]
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_steps_between_samples_still_check_the_start_and_the_regulator_still_warns(kind, drive, which):
+    """Between samples a step must still start in the FMU's current sample interval; a step over two samples
+    still makes the regulator warn (once)."""
+    d = drive(which, integers={"steps_between_samples": 1})
+    assert d.step(0.0, 0.05) == 0 and d.step(0.05, 0.07) == 0  # to 0.12: sample 1 reached
+    assert d.step(0.25, 0.01) == kind.refused_step  # sample 2, but the FMU is at sample 1
+    assert d.logged("ERROR", "up to the next sample")
+    d.enter_step_mode()
+    status = d.raw_step(0.12, 0.2)  # to 0.32: samples 2 and 3
+    warning = 1 if kind.backend == "native" and which == 1 else 0
+    assert status == warning
+    assert bool([m for s, m in d.inst.log if s == "WARNING" and "a step of 2 samples" in m]) == (which == 1)
 
 
 def test_multi_sample_steps_plant_exact_regulator_warns_once(kind, drive, example_spec):
