@@ -377,6 +377,37 @@ def test_switching_fmu_in_event_mode_changes_sigma_in_event_mode_only(fmus3, exa
         inst.close()
 
 
+def test_steps_between_samples_in_event_mode_publish_at_the_step_that_reaches_the_sample(fmus3, example_spec):
+    """With steps_between_samples = 1 and eventModeUsed, steps of 0.03 s keep sigma unchanged in Step Mode too;
+    the first step that reaches a switching instant answers eventHandlingNeeded = true, Event Mode publishes the
+    new value there, and lastSuccessfulTime is t + h."""
+    h = 0.03
+    inst = FMU3Instance(Path(fmus3[2]), "x").open(event_mode=True).enter_initialization(0.0)
+    try:
+        f, ref = inst.fmu, inst.refs(["sigma"])
+        f.setInt32(inst.refs(["steps_between_samples"]), [1])
+        inst.exit_initialization()
+        sigma = list(example_spec.experiment.sigma)
+        f.enterStepMode()
+        events = []
+        for n in range(int(round(9.9 / h))):
+            held = f.getInt32(ref)[0]
+            event, _, early, last = f.doStep(n * h, h)
+            assert f.getInt32(ref)[0] == held and not early and last == n * h + h
+            if event:
+                events.append(n)
+                f.enterEventMode()
+                f.updateDiscreteStates()
+                f.enterStepMode()
+                assert f.getInt32(ref)[0] == sigma[int(np.floor((n + 1) * h / 0.1 + 1e-9))]
+        changes = [k for k in range(1, len(sigma)) if sigma[k] != sigma[k - 1]]
+        # the step n reaches sample k when n h < k Ts <= (n + 1) h
+        assert events == [int(np.ceil(k * 0.1 / h - 1e-9)) - 1 for k in changes]
+        assert not [m for s, m in inst.log if s != "OK"]
+    finally:
+        inst.close()
+
+
 def test_switching_fmu(fmus3, example_spec):
     inst = _open(fmus3[2], event_mode=False)
     try:
