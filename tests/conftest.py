@@ -113,6 +113,7 @@ TOOLS = {
                            _program(["OMSimulator"], "OpenModelica's OMSimulator")),
     "wine": _program(["wine", "wine64"], "apt-get install wine"),
     "qemu": _program(["qemu-aarch64", "qemu-aarch64-static"], "apt-get install qemu-user"),
+    "fmusim": _program(["fmusim"], "Reference-FMUs' fmusim, v0.0.39 or earlier"),
 }
 
 

@@ -539,6 +539,27 @@ def test_fmpy_simulate_stops_at_once_on_a_step_it_cannot_take(kind, tmp_path):
     assert out.count("step refused") == 1
 
 
+@pytest.mark.fmusim
+def test_fmusim_stops_at_once_on_a_step_it_cannot_take_and_runs_a_valid_one(kind, tmp_path):
+    """fmusim (Reference-FMUs) with an output interval of 0.05 s stops at its first step with the FMU's message
+    and an error code (it retried fmi2Discard forever); at 0.1 s it runs to 10 s."""
+    if kind.backend != "native":
+        pytest.skip("pythonfmu answers a refused step with fmi2Discard only, which fmusim retries")
+    import shutil as sh
+
+    exe = sh.which("fmusim")
+    for fmu in (kind.plant, kind.reg, kind.switching):
+        r = subprocess.run([exe, "--logging-on", "--output-interval", "0.05", "--output-file", str(tmp_path / "o.csv"),
+                            str(fmu)], capture_output=True, text=True, timeout=60)
+        out = r.stdout + r.stderr
+        assert r.returncode != 0 and "is not a positive multiple of the sampling time Ts = 0.1 s" in out, out
+        assert out.count("step refused") == 1, out
+        r = subprocess.run([exe, "--output-interval", "0.1", "--stop-time", "10", "--output-file",
+                            str(tmp_path / "o.csv"), str(fmu)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert len((tmp_path / "o.csv").read_text().splitlines()) == 102  # the header and t = 0, 0.1, ..., 10
+
+
 def test_two_plants_two_regulators_in_one_process(tmp_path, example_spec, example_design):
     """Independent instances, also of a second, different plant loaded in the same process."""
     from helpers.systems import random_solvable_spec
