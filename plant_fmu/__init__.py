@@ -17,7 +17,7 @@ from .lazy import lazy_exports
 
 #: swreg's version: the one place it is written (pyproject.toml, ``swreg --version``, campaign files and
 #: every FMU's generationTool read it from here)
-__version__ = "0.3.0"
+__version__ = "0.3.1"
 
 _ERRORS = ("SwregError", "SpecError", "SpecTypeError", "DesignError", "NotSolvableError", "SolverError",
            "LMISizeError", "FMUError", "SimulationError", "OutputError", "ConfigError",
