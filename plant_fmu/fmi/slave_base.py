@@ -12,8 +12,9 @@ raises: every fault is logged through the FMU logger and answered as the
 native FMUs answer it where pythonfmu lets a slave choose.  The steps follow
 the native rules (samples counted from ``currentCommunicationPoint + h``
 rounded to the sample grid, a sliver that ends on the current sample is an OK
-no-op, a step may end between samples with ``steps_between_samples = 1``, at most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of
-k >= 2 samples logs its note once), but pythonfmu gives a slave only OK or
+no-op, a step may end between samples with ``steps_between_samples = 1``, at
+most :data:`MAX_STEP_SAMPLES` samples per step, a regulator step of k >= 2
+samples logs its note once), but pythonfmu gives a slave only OK or
 ``fmi2Discard`` for a step, and OK for a get or a set: a refused step is
 ``fmi2Discard`` (logged as an error), a refused *set* is logged as an error and
 the value ignored (a sigma outside 0..N is kept, logged as an error, so that

@@ -112,9 +112,7 @@ def _check_reproduces(path, results_csv, Ts):
     on_grid = np.abs(rows[:, 0] / Ts - np.rint(rows[:, 0] / Ts)) < 1e-9
     assert set(np.rint(rows[on_grid, 0] / Ts).astype(int)) >= set(range(K + 1)), "a sample time has no row"
     k = np.floor(rows[:, 0] / Ts + 1e-9).astype(int)
-    last = {}
-    for i, t in enumerate(rows[:, 0]):  # the last row of every communication point
-        last[t] = i
+    last = {t: i for i, t in enumerate(rows[:, 0])}  # the last row of every communication point
     idx = np.array([i for i in last.values() if k[i] < K])
     assert len(set(k[idx])) == K
     for ours, theirs in COLUMNS.items():

@@ -545,9 +545,7 @@ def test_fmusim_stops_at_once_on_a_step_it_cannot_take_and_runs_a_valid_one(kind
     and an error code (it retried fmi2Discard forever); at 0.1 s it runs to 10 s."""
     if kind.backend != "native":
         pytest.skip("pythonfmu answers a refused step with fmi2Discard only, which fmusim retries")
-    import shutil as sh
-
-    exe = sh.which("fmusim")
+    exe = shutil.which("fmusim")
     for fmu in (kind.plant, kind.reg, kind.switching):
         r = subprocess.run([exe, "--logging-on", "--output-interval", "0.05", "--output-file", str(tmp_path / "o.csv"),
                             str(fmu)], capture_output=True, text=True, timeout=60)

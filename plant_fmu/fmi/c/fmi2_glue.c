@@ -323,7 +323,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                                      phase_name(PHASE), PHASE == PH_TERMINATED ? " (after fmi2Terminate)"
                                                         : " (call fmi2ExitInitializationMode first)");
     return (fmi2Status)swreg_do_step(&in->core, "fmi2DoStep", currentCommunicationPoint, communicationStepSize,
-                                     &published);
+                                     &published, NULL);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

@@ -496,12 +496,10 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
         return fmi3Error;
     }
     int published;
+    double reached;
     fmi3Status status = (fmi3Status)swreg_do_step(&in->core, "fmi3DoStep", currentCommunicationPoint,
-                                                  communicationStepSize, &published);
-    if (lastSuccessfulTime)
-        *lastSuccessfulTime = status <= fmi3Warning && in->core.d.st.v[VR_steps_between_samples] != 0.0
-                                  ? currentCommunicationPoint + communicationStepSize
-                                  : swreg_time(&in->core);
+                                                  communicationStepSize, &published, &reached);
+    if (lastSuccessfulTime) *lastSuccessfulTime = reached;
     if (eventHandlingNeeded && status <= fmi3Warning) *eventHandlingNeeded = published ? fmi3False : fmi3True;
     return status;
 }

@@ -174,11 +174,14 @@ static int state_is_finite(const ModelState *st) {
    the message in c->msg.  With steps_between_samples = 0 the step must start on the FMU's sample and end on the
    sample grid (t + h rounded to it, so that a sliver is a no-op); with 1 it may start and end anywhere in the
    sample intervals, and the samples are those of the grid points in (t, t + h] (again within rounding). */
+/* The step policy, the core's own parameter: 1 when a step may end between samples. */
+static int steps_between(const SwregCore *c) { return c->d.st.v[VR_steps_between_samples] != 0.0; }
+
 static int step_samples(SwregCore *c, double t, double h, long long *steps) {
     double now = (double)c->d.st.samples;
     double start = (t - c->d.t0) / SWREG_TS, end = (t + h - c->d.t0) / SWREG_TS;
     double tol = SWREG_GRID_TOL * (fabs(end) > 1.0 ? fabs(end) : 1.0);
-    int between = c->d.st.v[VR_steps_between_samples] != 0.0;
+    int between = steps_between(c);
     *steps = 0;
     if (!(isfinite(h) && h > 0 && isfinite(t))) {
         snprintf(c->msg, sizeof c->msg, "step size %g s from t = %g s is not a positive finite time; step refused",
@@ -186,8 +189,9 @@ static int step_samples(SwregCore *c, double t, double h, long long *steps) {
         return 1;
     }
     if (between ? !(floor(start + tol) == now) : !(fabs(start - now) <= tol)) {
-        snprintf(c->msg, sizeof c->msg, "the step starts at t = %.17g s, but the FMU is at t = %.17g s (sample %lld%s); "
-                 "step refused", t, swreg_time(c), c->d.st.samples, between ? ", up to the next sample" : "");
+        snprintf(c->msg, sizeof c->msg,
+                 "the step starts at t = %.17g s, but the FMU is at t = %.17g s (sample %lld%s); step refused", t,
+                 swreg_time(c), c->d.st.samples, between ? ", up to the next sample" : "");
         return 1;
     }
     if (!(end - now < (double)SWREG_MAX_STEP_SAMPLES + 0.5)) {
@@ -221,7 +225,7 @@ static int step_samples(SwregCore *c, double t, double h, long long *steps) {
     return 0;
 }
 
-SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int *published) {
+static SwregStatus advance(SwregCore *c, const char *fn, double t, double h, int *published) {
     long long steps;
     *published = !c->d.pending;
     if (step_samples(c, t, h, &steps)) return swreg_log(c, SWREG_ERROR, "%s: %s", fn, c->msg);
@@ -255,6 +259,12 @@ SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int 
             if (is_discrete_output(k) && c->d.st.v[k] != c->d.held[k]) c->d.pending = 1;
         *published = !c->d.pending;
     }
+    return status;
+}
+
+SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int *published, double *reached) {
+    SwregStatus status = advance(c, fn, t, h, published);
+    if (reached) *reached = status <= SWREG_WARNING && steps_between(c) ? t + h : swreg_time(c);
     return status;
 }
 

@@ -105,8 +105,10 @@ SWREG_INTERNAL SwregStatus swreg_set(SwregCore *c, const char *fn, const unsigne
                                      const double *reals, const int *ints, int initialized, const char *exit_init);
 
 /* fmiDoStep from `t` over `h` (the phase is checked by the adapter).  *published is set to 0 when discrete
-   outputs changed and wait for the next Event Mode (hold_discrete), else 1. */
-SWREG_INTERNAL SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int *published);
+   outputs changed and wait for the next Event Mode (hold_discrete), else 1.  *reached (when not NULL) is the
+   FMU's time after the call: t + h after a step that may end between samples, else t0 + samples Ts. */
+SWREG_INTERNAL SwregStatus swreg_do_step(SwregCore *c, const char *fn, double t, double h, int *published,
+                                         double *reached);
 
 /* Publish the discrete outputs (FMI 3.0 fmi3UpdateDiscreteStates). */
 SWREG_INTERNAL void swreg_publish(SwregCore *c);
